@@ -1,0 +1,333 @@
+"""Numba kernels: Koiter shell energy, its gradient and exact Hessian, and the
+enclosed volume with its gradient and Hessian, on Loop subdivision patches.
+
+Per quadrature point, with current limit-surface derivatives ``a_1, a_2``
+(first) and ``a_11, a_22, a_12`` (second), unit normal ``n``:
+
+* membrane strain (covariant) ``eps = [e11, e22, e12]``,
+  ``e_ab = (a_a . a_b - A_ab) / 2``;
+* bending strain ``kap_ab = B_ab - a_ab . n`` with ``B_ab = A_ab . N``;
+* energy ``U = sum_q (eps^T Cm eps + kap^T Cb kap) / 2`` where the weighted
+  stiffness matrices ``Cm = h T^T Q T w dA`` and ``Cb = h^3/12 T^T Q T w dA``
+  (``T`` maps covariant components to Voigt components in the material
+  frame) are precomputed per quadrature point;
+* volume ``V = sum_q w_q x . (a_1 x a_2) / 3``.
+
+Derivatives are exact (see ``docs`` in the module body).  The kernels loop
+over elements sequentially and scatter straight into the local residual
+array or the local CSR value array, so no element matrices are stored.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+# Layout of the per-quadrature-point reference data ``qd[e, q, :]``.
+QD_CM, QD_CB, QD_A, QD_B, QD_SIZE = 0, 9, 18, 21, 24
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_jit
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@_jit
+def _skew(a, out):
+    out[0, 0] = 0.0
+    out[0, 1] = -a[2]
+    out[0, 2] = a[1]
+    out[1, 0] = a[2]
+    out[1, 1] = 0.0
+    out[1, 2] = -a[0]
+    out[2, 0] = -a[1]
+    out[2, 1] = a[0]
+    out[2, 2] = 0.0
+
+
+@_jit
+def _qp_state(B, n, pts, x, s):
+    """Fill s[0:6] with x, a1, a2, a11, a22, a12 at one quadrature point."""
+    for d in range(6):
+        for k in range(3):
+            acc = 0.0
+            for i in range(n):
+                acc += B[d, i] * x[pts[i], k]
+            s[d, k] = acc
+
+
+@_jit
+def _strains(s, qd, eps, kap, nrm, c, tmp):
+    """Strains, unit normal, j = |a1 x a2| and c_k = P a_k / j; returns j."""
+    a1, a2 = s[1], s[2]
+    eps[0] = 0.5 * (a1[0] * a1[0] + a1[1] * a1[1] + a1[2] * a1[2] - qd[QD_A])
+    eps[1] = 0.5 * (a2[0] * a2[0] + a2[1] * a2[1] + a2[2] * a2[2] - qd[QD_A + 1])
+    eps[2] = 0.5 * (a1[0] * a2[0] + a1[1] * a2[1] + a1[2] * a2[2] - qd[QD_A + 2])
+    _cross(a1, a2, tmp)
+    j = np.sqrt(tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2])
+    for k in range(3):
+        nrm[k] = tmp[k] / j
+    for m in range(3):
+        a = s[3 + m]
+        b = a[0] * nrm[0] + a[1] * nrm[1] + a[2] * nrm[2]
+        kap[m] = qd[QD_B + m] - b
+        for k in range(3):
+            c[m, k] = (a[k] - b * nrm[k]) / j
+    return j
+
+
+@_jit
+def _energy_terms(qd, eps, kap):
+    um = 0.0
+    ub = 0.0
+    for a in range(3):
+        for b in range(3):
+            um += 0.5 * eps[a] * qd[QD_CM + 3 * a + b] * eps[b]
+            ub += 0.5 * kap[a] * qd[QD_CB + 3 * a + b] * kap[b]
+    return um, ub
+
+
+@numba.njit(cache=True, nogil=True)
+def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
+    """Accumulate dU/dx into ``f`` and dV/dx into ``g`` (both (npts, 3)).
+
+    Returns ``(U_membrane, U_bending, V)`` summed over the given elements.
+    """
+    ne = patches.shape[0]
+    nq = weights.shape[0]
+    s = np.empty((6, 3))
+    eps = np.empty(3)
+    kap = np.empty(3)
+    nrm = np.empty(3)
+    c = np.empty((3, 3))
+    tmp = np.empty(3)
+    nm = np.empty(3)
+    mb = np.empty(3)
+    g1 = np.empty(3)
+    g2 = np.empty(3)
+    cm = np.empty(3)
+    t1 = np.empty(3)
+    t2 = np.empty(3)
+    v12 = np.empty(3)
+    w2x = np.empty(3)
+    wx1 = np.empty(3)
+    um_tot = 0.0
+    ub_tot = 0.0
+    vol = 0.0
+    for e in range(ne):
+        n = size[e]
+        pts = patches[e]
+        for q in range(nq):
+            B = basis[etype[e], q]
+            d = qd[e, q]
+            _qp_state(B, n, pts, x, s)
+            _strains(s, d, eps, kap, nrm, c, tmp)
+            um, ub = _energy_terms(d, eps, kap)
+            um_tot += um
+            ub_tot += ub
+            for a in range(3):
+                nm[a] = 0.0
+                mb[a] = 0.0
+                for b in range(3):
+                    nm[a] += d[QD_CM + 3 * a + b] * eps[b]
+                    mb[a] += d[QD_CB + 3 * a + b] * kap[b]
+            for k in range(3):
+                cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+            _cross(s[2], cm, t1)
+            _cross(cm, s[1], t2)
+            for k in range(3):
+                g1[k] = nm[0] * s[1, k] + 0.5 * nm[2] * s[2, k] - t1[k]
+                g2[k] = nm[1] * s[2, k] + 0.5 * nm[2] * s[1, k] - t2[k]
+            wv = weights[q] / 3.0
+            _cross(s[1], s[2], v12)
+            _cross(s[2], s[0], w2x)
+            _cross(s[0], s[1], wx1)
+            vol += wv * (s[0, 0] * v12[0] + s[0, 1] * v12[1] + s[0, 2] * v12[2])
+            for i in range(n):
+                dm = mb[0] * B[3, i] + mb[1] * B[4, i] + mb[2] * B[5, i]
+                p = pts[i]
+                for k in range(3):
+                    f[p, k] += B[1, i] * g1[k] + B[2, i] * g2[k] - dm * nrm[k]
+                    g[p, k] += wv * (B[0, i] * v12[k] + B[1, i] * w2x[k]
+                                     + B[2, i] * wx1[k])
+    return um_tot, ub_tot, vol
+
+
+@numba.njit(cache=True, nogil=True)
+def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
+                   blockpos, vrowptr, vals):
+    """Add the Hessian of ``U + pressure * V`` into the CSR value array ``vals``.
+
+    ``blockpos[e, I, J]`` is the position of the vertex block (patch[I],
+    patch[J]) in the vertex-level CSR with row pointer ``vrowptr``; the
+    dof-level CSR is its Kronecker expansion with 3x3 blocks (row ``3a+i``
+    holds, for each vertex column ``b`` of vertex row ``a``, the columns
+    ``3b, 3b+1, 3b+2``).
+    """
+    ne = patches.shape[0]
+    nq = weights.shape[0]
+    nmax = patches.shape[1]
+    s = np.empty((6, 3))
+    eps = np.empty(3)
+    kap = np.empty(3)
+    nrm = np.empty(3)
+    c = np.empty((3, 3))
+    tmp = np.empty(3)
+    nm = np.empty(3)
+    mb = np.empty(3)
+    cm = np.empty(3)
+    E = np.empty((nmax, 6, 3))
+    F = np.empty((nmax, 6, 3))
+    V = np.empty((nmax, 3, 3))
+    dM = np.empty(nmax)
+    P = np.empty((3, 3))
+    S1 = np.empty((3, 3))
+    S2 = np.empty((3, 3))
+    SX = np.empty((3, 3))
+    SC = np.empty((3, 3))
+    Mc = np.empty((3, 3))
+    W1 = np.empty((3, 3))
+    W2 = np.empty((3, 3))
+    G11 = np.empty((3, 3))
+    G12 = np.empty((3, 3))
+    G22 = np.empty((3, 3))
+    T = np.empty((3, 3))
+    T2 = np.empty((3, 3))
+    Ke = np.empty((nmax, nmax, 3, 3))
+    ac = np.empty(3)
+    for e in range(ne):
+        n = size[e]
+        pts = patches[e]
+        Ke[:n, :n] = 0.0
+        for q in range(nq):
+            B = basis[etype[e], q]
+            d = qd[e, q]
+            _qp_state(B, n, pts, x, s)
+            j = _strains(s, d, eps, kap, nrm, c, tmp)
+            a1, a2 = s[1], s[2]
+            for a in range(3):
+                nm[a] = 0.0
+                mb[a] = 0.0
+                for b in range(3):
+                    nm[a] += d[QD_CM + 3 * a + b] * eps[b]
+                    mb[a] += d[QD_CB + 3 * a + b] * kap[b]
+            for k in range(3):
+                cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+            sm = 0.0
+            for m in range(3):
+                sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1]
+                               + s[3 + m, 2] * nrm[2])
+            # P = I - n n^T;  Mc = -(n cm^T + cm n^T + (sm/j) P) / j
+            for a in range(3):
+                for b in range(3):
+                    P[a, b] = (1.0 if a == b else 0.0) - nrm[a] * nrm[b]
+            for a in range(3):
+                for b in range(3):
+                    Mc[a, b] = -(nrm[a] * cm[b] + cm[a] * nrm[b] + sm / j * P[a, b]) / j
+            _skew(a1, S1)
+            _skew(a2, S2)
+            _skew(cm, SC)
+            # Hessian blocks of sum_k mb_k (a_k . n):  H11 = -[a2] Mc [a2],
+            # H12 = -[cm] + [a2] Mc [a1], H22 = -[a1] Mc [a1];  mixed with a_k:
+            # mb_k [a2] P / j and -mb_k [a1] P / j.
+            for a in range(3):
+                for b in range(3):
+                    acc1 = 0.0
+                    acc2 = 0.0
+                    for k in range(3):
+                        acc1 += Mc[a, k] * S2[k, b]
+                        acc2 += Mc[a, k] * S1[k, b]
+                    T[a, b] = acc1
+                    T2[a, b] = acc2
+            for a in range(3):
+                for b in range(3):
+                    h11 = 0.0
+                    h12 = 0.0
+                    h22 = 0.0
+                    w1 = 0.0
+                    w2 = 0.0
+                    for k in range(3):
+                        h11 -= S2[a, k] * T[k, b]
+                        h12 += S2[a, k] * T2[k, b]
+                        h22 -= S1[a, k] * T2[k, b]
+                        w1 += S2[a, k] * P[k, b]
+                        w2 -= S1[a, k] * P[k, b]
+                    h12 -= SC[a, b]
+                    idm = 1.0 if a == b else 0.0
+                    # bending enters with kappa = B - b: minus the b-Hessian
+                    G11[a, b] = nm[0] * idm - h11
+                    G12[a, b] = 0.5 * nm[2] * idm - h12
+                    G22[a, b] = nm[1] * idm - h22
+                    W1[a, b] = w1 / j
+                    W2[a, b] = w2 / j
+            wv = pressure * weights[q] / 3.0
+            _skew(s[0], SX)
+            for i in range(n):
+                b1 = B[1, i]
+                b2 = B[2, i]
+                dM[i] = mb[0] * B[3, i] + mb[1] * B[4, i] + mb[2] * B[5, i]
+                for k in range(3):
+                    E[i, 0, k] = b1 * a1[k]
+                    E[i, 1, k] = b2 * a2[k]
+                    E[i, 2, k] = 0.5 * (b1 * a2[k] + b2 * a1[k])
+                for m in range(3):
+                    _cross(a2, c[m], tmp)
+                    _cross(c[m], a1, ac)
+                    for k in range(3):
+                        E[i, 3 + m, k] = -(B[3 + m, i] * nrm[k] + b1 * tmp[k] + b2 * ac[k])
+                for a in range(3):
+                    for b in range(3):
+                        V[i, a, b] = b1 * W1[a, b] + b2 * W2[a, b]
+                for r in range(6):
+                    off = QD_CM if r < 3 else QD_CB
+                    rr = r % 3
+                    for k in range(3):
+                        acc = 0.0
+                        for t in range(3):
+                            acc += d[off + 3 * rr + t] * E[i, (r // 3) * 3 + t, k]
+                        F[i, r, k] = acc
+            for i in range(n):
+                bi0 = B[0, i]
+                bi1 = B[1, i]
+                bi2 = B[2, i]
+                for jj in range(i, n):
+                    bj0 = B[0, jj]
+                    bj1 = B[1, jj]
+                    bj2 = B[2, jj]
+                    c11 = bi1 * bj1
+                    c12 = bi1 * bj2
+                    c21 = bi2 * bj1
+                    c22 = bi2 * bj2
+                    for a in range(3):
+                        for b in range(3):
+                            acc = 0.0
+                            for r in range(6):
+                                acc += E[i, r, a] * F[jj, r, b]
+                            acc += (c11 * G11[a, b] + c12 * G12[a, b] + c21 * G12[b, a]
+                                    + c22 * G22[a, b] - dM[jj] * V[i, a, b]
+                                    - dM[i] * V[jj, b, a])
+                            # volume: N_I (N2_J [a1] - N1_J [a2]) + N1_I (N_J [a2]
+                            #   - N2_J [x]) + N2_I (N1_J [x] - N_J [a1])
+                            acc += wv * (bi0 * (bj2 * S1[a, b] - bj1 * S2[a, b])
+                                         + bi1 * (bj0 * S2[a, b] - bj2 * SX[a, b])
+                                         + bi2 * (bj1 * SX[a, b] - bj0 * S1[a, b]))
+                            Ke[i, jj, a, b] += acc
+        for i in range(n):
+            for jj in range(i + 1, n):
+                for a in range(3):
+                    for b in range(3):
+                        Ke[jj, i, b, a] = Ke[i, jj, a, b]
+        for i in range(n):
+            va = pts[i]
+            rlen = vrowptr[va + 1] - vrowptr[va]
+            for jj in range(n):
+                k = blockpos[e, i, jj] - vrowptr[va]
+                base = 9 * vrowptr[va] + 3 * k
+                for a in range(3):
+                    ra = base + a * 3 * rlen
+                    for b in range(3):
+                        vals[ra + b] += Ke[i, jj, a, b]
