@@ -157,7 +157,119 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
     return um_tot, ub_tot, vol
 
 
-@numba.njit(cache=True, nogil=True)
+@_jit
+def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y, CY,
+                       P, Mc, S1, S2, SX, SC, T1, T2):
+    """Reduced Hessian ``Z`` (6, 6, 3, 3) of ``U + p V`` at one quadrature point.
+
+    The Hessian block of control points ``I, J`` is
+    ``sum_{s,t} B[s, I] B[t, J] Z[s, t]`` with ``B`` the six basis rows
+    (value, d/dv, d/dw, d2/dv2, d2/dw2, d2/dvdw), because every strain and
+    the volume depend on the control points only through ``x, a_1, a_2,
+    a_11, a_22, a_12``.  ``wv`` is ``p w_q / 3``.  ``Z[t, s] = Z[s, t]^T``.
+    """
+    j = _strains(s, d, eps, kap, nrm, c, tmp)
+    a1, a2 = s[1], s[2]
+    for a in range(3):
+        nm[a] = 0.0
+        mb[a] = 0.0
+        for b in range(3):
+            nm[a] += d[QD_CM + 3 * a + b] * eps[b]
+            mb[a] += d[QD_CB + 3 * a + b] * kap[b]
+    for k in range(3):
+        cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+    sm = 0.0
+    for m in range(3):
+        sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1] + s[3 + m, 2] * nrm[2])
+    # Y[slot, strain, :]: derivative of strain r wrt the slot vector
+    Y[:] = 0.0
+    for k in range(3):
+        Y[1, 0, k] = a1[k]
+        Y[2, 1, k] = a2[k]
+        Y[1, 2, k] = 0.5 * a2[k]
+        Y[2, 2, k] = 0.5 * a1[k]
+    for m in range(3):
+        _cross(a2, c[m], tmp)
+        _cross(c[m], a1, ac)
+        for k in range(3):
+            Y[3 + m, 3 + m, k] = -nrm[k]
+            Y[1, 3 + m, k] = -tmp[k]
+            Y[2, 3 + m, k] = -ac[k]
+    # CY[slot] = Cfull Y[slot]  (Cfull = blockdiag(Cm, Cb))
+    for t in range(6):
+        for r in range(6):
+            off = QD_CM if r < 3 else QD_CB
+            rr = r % 3
+            base = (r // 3) * 3
+            for k in range(3):
+                acc = 0.0
+                for q in range(3):
+                    acc += d[off + 3 * rr + q] * Y[t, base + q, k]
+                CY[t, r, k] = acc
+    for si in range(6):
+        for t in range(si, 6):
+            for a in range(3):
+                for b in range(3):
+                    acc = 0.0
+                    for r in range(6):
+                        acc += Y[si, r, a] * CY[t, r, b]
+                    Z[si, t, a, b] = acc
+    # P = I - n n^T;  Mc = -(n cm^T + cm n^T + (sm/j) P) / j
+    for a in range(3):
+        for b in range(3):
+            P[a, b] = (1.0 if a == b else 0.0) - nrm[a] * nrm[b]
+    for a in range(3):
+        for b in range(3):
+            Mc[a, b] = -(nrm[a] * cm[b] + cm[a] * nrm[b] + sm / j * P[a, b]) / j
+    _skew(a1, S1)
+    _skew(a2, S2)
+    _skew(cm, SC)
+    _skew(s[0], SX)
+    for a in range(3):
+        for b in range(3):
+            acc1 = 0.0
+            acc2 = 0.0
+            for k in range(3):
+                acc1 += Mc[a, k] * S2[k, b]
+                acc2 += Mc[a, k] * S1[k, b]
+            T1[a, b] = acc1
+            T2[a, b] = acc2
+    # Hessian of sum_k mb_k (a_k . n):  H11 = -[a2] Mc [a2],
+    # H12 = -[cm] + [a2] Mc [a1], H22 = -[a1] Mc [a1]; mixed with a_k:
+    # mb_k [a2] P / j and -mb_k [a1] P / j.  kappa = B - b enters with minus.
+    for a in range(3):
+        for b in range(3):
+            h11 = 0.0
+            h12 = 0.0
+            h22 = 0.0
+            w1 = 0.0
+            w2 = 0.0
+            for k in range(3):
+                h11 -= S2[a, k] * T1[k, b]
+                h12 += S2[a, k] * T2[k, b]
+                h22 -= S1[a, k] * T2[k, b]
+                w1 += S2[a, k] * P[k, b]
+                w2 -= S1[a, k] * P[k, b]
+            h12 -= SC[a, b]
+            idm = 1.0 if a == b else 0.0
+            Z[1, 1, a, b] += nm[0] * idm - h11
+            Z[1, 2, a, b] += 0.5 * nm[2] * idm - h12
+            Z[2, 2, a, b] += nm[1] * idm - h22
+            for m in range(3):
+                Z[1, 3 + m, a, b] -= mb[m] * w1 / j
+                Z[2, 3 + m, a, b] -= mb[m] * w2 / j
+            # volume: x.(a1 x a2) is trilinear in (x, a1, a2)
+            Z[0, 1, a, b] -= wv * S2[a, b]
+            Z[0, 2, a, b] += wv * S1[a, b]
+            Z[1, 2, a, b] -= wv * SX[a, b]
+    for si in range(6):
+        for t in range(si + 1, 6):
+            for a in range(3):
+                for b in range(3):
+                    Z[t, si, b, a] = Z[si, t, a, b]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
 def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
                    blockpos, vrowptr, vals):
     """Add the Hessian of ``U + pressure * V`` into the CSR value array ``vals``.
@@ -177,150 +289,57 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
     nrm = np.empty(3)
     c = np.empty((3, 3))
     tmp = np.empty(3)
+    ac = np.empty(3)
     nm = np.empty(3)
     mb = np.empty(3)
     cm = np.empty(3)
-    E = np.empty((nmax, 6, 3))
-    F = np.empty((nmax, 6, 3))
-    V = np.empty((nmax, 3, 3))
-    dM = np.empty(nmax)
+    Y = np.empty((6, 6, 3))
+    CY = np.empty((6, 6, 3))
     P = np.empty((3, 3))
+    Mc = np.empty((3, 3))
     S1 = np.empty((3, 3))
     S2 = np.empty((3, 3))
     SX = np.empty((3, 3))
     SC = np.empty((3, 3))
-    Mc = np.empty((3, 3))
-    W1 = np.empty((3, 3))
-    W2 = np.empty((3, 3))
-    G11 = np.empty((3, 3))
-    G12 = np.empty((3, 3))
-    G22 = np.empty((3, 3))
-    T = np.empty((3, 3))
+    T1 = np.empty((3, 3))
     T2 = np.empty((3, 3))
-    Ke = np.empty((nmax, nmax, 3, 3))
-    ac = np.empty(3)
+    Z = np.empty((6, 6, 3, 3))
+    W = np.empty((nmax, 6, 9))
+    Ke = np.empty((nmax, nmax, 9))
     for e in range(ne):
         n = size[e]
         pts = patches[e]
         Ke[:n, :n] = 0.0
         for q in range(nq):
             B = basis[etype[e], q]
-            d = qd[e, q]
             _qp_state(B, n, pts, x, s)
-            j = _strains(s, d, eps, kap, nrm, c, tmp)
-            a1, a2 = s[1], s[2]
-            for a in range(3):
-                nm[a] = 0.0
-                mb[a] = 0.0
-                for b in range(3):
-                    nm[a] += d[QD_CM + 3 * a + b] * eps[b]
-                    mb[a] += d[QD_CB + 3 * a + b] * kap[b]
-            for k in range(3):
-                cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
-            sm = 0.0
-            for m in range(3):
-                sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1]
-                               + s[3 + m, 2] * nrm[2])
-            # P = I - n n^T;  Mc = -(n cm^T + cm n^T + (sm/j) P) / j
-            for a in range(3):
-                for b in range(3):
-                    P[a, b] = (1.0 if a == b else 0.0) - nrm[a] * nrm[b]
-            for a in range(3):
-                for b in range(3):
-                    Mc[a, b] = -(nrm[a] * cm[b] + cm[a] * nrm[b] + sm / j * P[a, b]) / j
-            _skew(a1, S1)
-            _skew(a2, S2)
-            _skew(cm, SC)
-            # Hessian blocks of sum_k mb_k (a_k . n):  H11 = -[a2] Mc [a2],
-            # H12 = -[cm] + [a2] Mc [a1], H22 = -[a1] Mc [a1];  mixed with a_k:
-            # mb_k [a2] P / j and -mb_k [a1] P / j.
-            for a in range(3):
-                for b in range(3):
-                    acc1 = 0.0
-                    acc2 = 0.0
-                    for k in range(3):
-                        acc1 += Mc[a, k] * S2[k, b]
-                        acc2 += Mc[a, k] * S1[k, b]
-                    T[a, b] = acc1
-                    T2[a, b] = acc2
-            for a in range(3):
-                for b in range(3):
-                    h11 = 0.0
-                    h12 = 0.0
-                    h22 = 0.0
-                    w1 = 0.0
-                    w2 = 0.0
-                    for k in range(3):
-                        h11 -= S2[a, k] * T[k, b]
-                        h12 += S2[a, k] * T2[k, b]
-                        h22 -= S1[a, k] * T2[k, b]
-                        w1 += S2[a, k] * P[k, b]
-                        w2 -= S1[a, k] * P[k, b]
-                    h12 -= SC[a, b]
-                    idm = 1.0 if a == b else 0.0
-                    # bending enters with kappa = B - b: minus the b-Hessian
-                    G11[a, b] = nm[0] * idm - h11
-                    G12[a, b] = 0.5 * nm[2] * idm - h12
-                    G22[a, b] = nm[1] * idm - h22
-                    W1[a, b] = w1 / j
-                    W2[a, b] = w2 / j
-            wv = pressure * weights[q] / 3.0
-            _skew(s[0], SX)
+            qp_reduced_hessian(s, qd[e, q], pressure * weights[q] / 3.0, Z, eps, kap, nrm,
+                               c, tmp, ac, nm, mb, cm, Y, CY, P, Mc, S1, S2, SX, SC, T1, T2)
+            # W[j, s] = sum_t B[t, j] Z[s, t]  (3x3 blocks flattened to 9)
+            Zf = Z.reshape(6, 6, 9)
+            for jj in range(n):
+                for si in range(6):
+                    Wr = W[jj, si]
+                    for ab in range(9):
+                        Wr[ab] = 0.0
+                    for t in range(6):
+                        coef = B[t, jj]
+                        Zr = Zf[si, t]
+                        for ab in range(9):
+                            Wr[ab] += coef * Zr[ab]
             for i in range(n):
-                b1 = B[1, i]
-                b2 = B[2, i]
-                dM[i] = mb[0] * B[3, i] + mb[1] * B[4, i] + mb[2] * B[5, i]
-                for k in range(3):
-                    E[i, 0, k] = b1 * a1[k]
-                    E[i, 1, k] = b2 * a2[k]
-                    E[i, 2, k] = 0.5 * (b1 * a2[k] + b2 * a1[k])
-                for m in range(3):
-                    _cross(a2, c[m], tmp)
-                    _cross(c[m], a1, ac)
-                    for k in range(3):
-                        E[i, 3 + m, k] = -(B[3 + m, i] * nrm[k] + b1 * tmp[k] + b2 * ac[k])
-                for a in range(3):
-                    for b in range(3):
-                        V[i, a, b] = b1 * W1[a, b] + b2 * W2[a, b]
-                for r in range(6):
-                    off = QD_CM if r < 3 else QD_CB
-                    rr = r % 3
-                    for k in range(3):
-                        acc = 0.0
-                        for t in range(3):
-                            acc += d[off + 3 * rr + t] * E[i, (r // 3) * 3 + t, k]
-                        F[i, r, k] = acc
-            for i in range(n):
-                bi0 = B[0, i]
-                bi1 = B[1, i]
-                bi2 = B[2, i]
                 for jj in range(i, n):
-                    bj0 = B[0, jj]
-                    bj1 = B[1, jj]
-                    bj2 = B[2, jj]
-                    c11 = bi1 * bj1
-                    c12 = bi1 * bj2
-                    c21 = bi2 * bj1
-                    c22 = bi2 * bj2
-                    for a in range(3):
-                        for b in range(3):
-                            acc = 0.0
-                            for r in range(6):
-                                acc += E[i, r, a] * F[jj, r, b]
-                            acc += (c11 * G11[a, b] + c12 * G12[a, b] + c21 * G12[b, a]
-                                    + c22 * G22[a, b] - dM[jj] * V[i, a, b]
-                                    - dM[i] * V[jj, b, a])
-                            # volume: N_I (N2_J [a1] - N1_J [a2]) + N1_I (N_J [a2]
-                            #   - N2_J [x]) + N2_I (N1_J [x] - N_J [a1])
-                            acc += wv * (bi0 * (bj2 * S1[a, b] - bj1 * S2[a, b])
-                                         + bi1 * (bj0 * S2[a, b] - bj2 * SX[a, b])
-                                         + bi2 * (bj1 * SX[a, b] - bj0 * S1[a, b]))
-                            Ke[i, jj, a, b] += acc
+                    Kr = Ke[i, jj]
+                    for si in range(6):
+                        coef = B[si, i]
+                        Wr = W[jj, si]
+                        for ab in range(9):
+                            Kr[ab] += coef * Wr[ab]
         for i in range(n):
             for jj in range(i + 1, n):
                 for a in range(3):
                     for b in range(3):
-                        Ke[jj, i, b, a] = Ke[i, jj, a, b]
+                        Ke[jj, i, 3 * b + a] = Ke[i, jj, 3 * a + b]
         for i in range(n):
             va = pts[i]
             rlen = vrowptr[va + 1] - vrowptr[va]
@@ -330,4 +349,4 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
                 for a in range(3):
                     ra = base + a * 3 * rlen
                     for b in range(3):
-                        vals[ra + b] += Ke[i, jj, a, b]
+                        vals[ra + b] += Ke[i, jj, 3 * a + b]

@@ -206,11 +206,33 @@ def needs_refinement(mesh: SurfaceMesh) -> bool:
     return bool((extra[mesh.triangles].sum(axis=1) > 1).any())
 
 
+def renumber(mesh: SurfaceMesh) -> SurfaceMesh:
+    """Reverse Cuthill-McKee order of the vertices, triangles sorted by vertex.
+
+    Neighbouring vertices get nearby numbers, which keeps the gathers and
+    scatters of the assembly kernels in cache.  Deterministic.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    n = mesh.n_points
+    edges, _ = edge_table(mesh.triangles, n)
+    adj = sp.coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
+                                                     np.r_[edges[:, 1], edges[:, 0]])),
+                        shape=(n, n)).tocsr()
+    perm = reverse_cuthill_mckee(adj, symmetric_mode=True)
+    inv = np.empty(n, dtype=np.int64)
+    inv[perm] = np.arange(n)
+    tris = inv[mesh.triangles]
+    order = np.lexsort((tris.max(axis=1), tris.min(axis=1)))
+    return SurfaceMesh(mesh.points[perm], tris[order])
+
+
 def prepare(mesh: SurfaceMesh) -> SurfaceMesh:
-    """Apply one Loop refinement where needed (see :func:`needs_refinement`)."""
+    """Loop-refine once where needed (see :func:`needs_refinement`), renumber."""
     if needs_refinement(mesh):
         mesh = loop_refine(mesh)
-    return mesh
+    return renumber(mesh)
 
 
 def _gmsh_arrays():
