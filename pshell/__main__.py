@@ -1,0 +1,5 @@
+"""``python -m pshell`` is the ``pshell`` command."""
+
+from .cli import entry
+
+entry()

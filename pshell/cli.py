@@ -1,0 +1,214 @@
+"""Command line: ``pshell solve | info | demo``.
+
+Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
+``-log_view``) go to PETSc.  Bad input ends with one line
+``pshell: error: ...`` (printed by rank 0 only), exit code 2, no traceback
+and no output file; a failed solve exits with code 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from .errors import InputError
+
+EXIT_INPUT, EXIT_SOLVE = 2, 3
+
+
+def _rank() -> int:
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD.rank
+
+
+def _say(msg: str, file=sys.stdout) -> None:
+    if _rank() == 0:
+        print(msg, file=file, flush=True)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        _say(f"pshell: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_INPUT)
+
+
+def _is_number(tok: str) -> bool:
+    try:
+        float(tok)
+    except ValueError:
+        return False
+    return True
+
+
+def split_petsc_args(argv: list[str], known_short: set[str]) -> tuple[list[str], list[str]]:
+    """Separate PETSc options (single dash, not ours) and their values."""
+    ours, petsc = [], []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        if (tok.startswith("-") and not tok.startswith("--") and len(tok) > 2
+                and not _is_number(tok) and tok[:2] not in known_short):
+            petsc.append(tok)
+            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _is_number(argv[i + 1])):
+                petsc.append(argv[i + 1])
+                i += 1
+        else:
+            ours.append(tok)
+        i += 1
+    return ours, petsc
+
+
+def _add_model_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("shell")
+    g.add_argument("--slenderness", type=float, default=50.0, help="R/h (default 50)")
+    g.add_argument("--lam", type=float, default=1.0, help="E_z/E_m (default 1)")
+    g.add_argument("--nu", type=float, default=0.3, help="Poisson ratio (default 0.3)")
+    g.add_argument("--poisson-rule", choices=("pressure", "volume"), default=None,
+                   help="nu_zm = nu sqrt(lam) ('pressure') or max(nu_zm, nu_mz) = nu "
+                        "('volume'); default follows the load control")
+    g.add_argument("--fixed-modulus", choices=("meridional", "zonal", "geometric-mean"),
+                   default="meridional", help="modulus held at E as lam varies")
+    g.add_argument("--polar-axis", type=float, nargs=3, default=(0.0, 0.0, 1.0),
+                   metavar=("X", "Y", "Z"))
+    g = p.add_argument_group("mesh")
+    g.add_argument("--mesh", choices=("icosphere", "sphere", "spheroid", "file"),
+                   default="icosphere")
+    g.add_argument("--level", type=int, default=4, help="icosphere level 0..7 (default 4)")
+    g.add_argument("--mesh-size", type=float, default=0.1, help="gmsh target size")
+    g.add_argument("--axes", type=float, nargs=2, default=(1.0, 1.0), metavar=("A", "C"),
+                   help="spheroid semi-axes (equatorial, polar), rescaled to volume 4pi/3")
+    g.add_argument("--mesh-file", default="", help="gmsh .msh file (with --mesh file)")
+    g.add_argument("--quadrature", type=int, default=3, help="points per triangle: 1, 3, 6")
+    g = p.add_argument_group("imperfection")
+    g.add_argument("--sigma", type=float, default=0.0, help="log-normal modulus spread")
+    g.add_argument("--seed", type=int, default=0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="pshell", description="Buckling of thin elastic shells.")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = sub.add_parser("solve", help="static equilibrium under pressure or volume control")
+    _add_model_args(p)
+    load = p.add_mutually_exclusive_group(required=True)
+    load.add_argument("--pressure", type=float,
+                      help="external pressure in units of E (R = 1); negative = internal")
+    load.add_argument("--pressure-ratio", type=float, help="external pressure as p / p_ci")
+    load.add_argument("--volume-fraction", type=float,
+                      help="removed volume fraction dV/V0 = (V0 - V)/V0 (volume control)")
+    p.add_argument("-o", "--output", required=True, help="result Dataset (.nc)")
+    p.add_argument("--shape", default=None,
+                   help="ParaView file of the deformed shape (default: OUTPUT with .vtu)")
+    p.set_defaults(func=cmd_solve)
+    p = sub.add_parser("info", help="summarise a result file")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_info)
+    p = sub.add_parser("demo", help="the README's demonstration")
+    p.add_argument("--level", type=int, default=4)
+    p.add_argument("--out", default="demo-out")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def _check_output(path: str, ext: str) -> None:
+    if not path.endswith(ext):
+        raise InputError(f"output file {path!r} must end in {ext}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(f"output folder {folder!r} is not a directory")
+
+
+def cmd_solve(args) -> int:
+    from petsc4py import PETSc
+
+    from .options import ImperfectionOptions, MeshOptions, ShellOptions
+    from .static import LoadOptions, run_static
+
+    _check_output(args.output, ".nc")
+    rule = args.poisson_rule or ("volume" if args.volume_fraction is not None else "pressure")
+    shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
+                         poisson_rule=rule, fixed_modulus=args.fixed_modulus,
+                         polar_axis=tuple(args.polar_axis))
+    mesh = MeshOptions(kind=args.mesh, level=args.level, size=args.mesh_size,
+                       axes=tuple(args.axes), path=args.mesh_file, quadrature=args.quadrature)
+    imp = ImperfectionOptions(sigma=args.sigma, seed=args.seed)
+    pressure = args.pressure
+    if args.pressure_ratio is not None:
+        pressure = args.pressure_ratio * shell.material.p_classical(shell.slenderness)
+    load = LoadOptions(pressure=pressure, dV_over_V0=args.volume_fraction)
+    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
+    ds = run_static(shell, mesh, imp, load, PETSc.COMM_WORLD, shape_path=shape)
+    if ds is not None:
+        from .io import write_dataset
+
+        write_dataset(ds, args.output)
+        _say(format_solve(ds))
+    return 0
+
+
+def format_solve(ds) -> str:
+    """Short human summary of a ``solve`` Dataset."""
+    a = ds.attrs
+    lines = [f"{a['control']} control, R/h = {a['shell_slenderness']:g}, "
+             f"lam = {a['shell_lam']:g}, {a['n_dofs']} dofs on {a['n_ranks']} rank(s)",
+             f"  p/p_ci = {float(ds.pressure_over_pci):.6g}   p = {float(ds.pressure):.6e}",
+             f"  dV/V0 = {float(ds.dV_over_V0):.6e}   Newton its = {int(ds.newton_its)}",
+             f"  w mean/min/max = {float(ds.w_mean):.6e} / {float(ds.w_min):.6e} / "
+             f"{float(ds.w_max):.6e}",
+             f"  U_membrane = {float(ds.energy_membrane):.6e}   U_bending = "
+             f"{float(ds.energy_bending):.6e}",
+             f"  aspect ratio (polar/equatorial) = {float(ds.aspect_ratio):.6f}"]
+    return "\n".join(lines)
+
+
+def cmd_info(args) -> int:
+    import xarray as xr
+
+    if not os.path.isfile(args.file):
+        raise InputError(f"file {args.file!r} does not exist")
+    try:
+        ds = xr.load_dataset(args.file)
+    except Exception as exc:
+        raise InputError(f"{args.file!r} is not a readable netCDF file ({exc})") from None
+    if "control" in ds.attrs and "w_mean" in ds:
+        _say(format_solve(ds))
+    else:
+        _say(str(ds))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    run_demo(level=args.level, out=args.out, say=_say)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ours, petsc_args = split_petsc_args(argv, known_short={"-o", "-h", "-v"})
+    parser = build_parser()
+    args = parser.parse_args(ours)
+    import petsc4py
+
+    petsc4py.init([sys.argv[0]] + petsc_args)
+    if args.verbose and _rank() == 0:
+        logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    from .static import SolveError
+
+    try:
+        return int(args.func(args) or 0)
+    except InputError as err:
+        _say(f"pshell: error: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except SolveError as err:
+        _say(f"pshell: solve failed: {err}", file=sys.stderr)
+        return EXIT_SOLVE
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+"""Results on disk: xarray Datasets (netCDF4) and ParaView shapes (VTU).
+
+Every writer is atomic: the file is written under a temporary name in the
+target folder and renamed into place, so a crash never leaves a half-written
+result.  Only rank 0 writes.
+"""
+
+from __future__ import annotations
+
+import base64
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+
+import numpy as np
+
+
+@contextmanager
+def atomic_path(path: str):
+    """Yield a temporary path beside ``path``; rename onto it on success."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1], dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_dataset(ds, path: str) -> None:
+    """Write an xarray Dataset to netCDF4 atomically."""
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
+
+
+def provenance() -> dict[str, str]:
+    """Package and library versions and the command line."""
+    from petsc4py import PETSc
+
+    from . import __version__
+
+    major, minor, sub = PETSc.Sys.getVersion()
+    return {"pshell_version": __version__, "petsc_version": f"{major}.{minor}.{sub}",
+            "command_line": " ".join(sys.argv)}
+
+
+def _b64(arr: np.ndarray) -> str:
+    raw = np.ascontiguousarray(arr).tobytes()
+    head = np.array([len(raw)], dtype=np.uint32).tobytes()
+    return base64.b64encode(head + raw).decode("ascii")
+
+
+_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.int64): "Int64",
+              np.dtype(np.int32): "Int32", np.dtype(np.uint8): "UInt8"}
+
+
+def _data_array(name: str, arr: np.ndarray) -> str:
+    arr = np.asarray(arr)
+    ncomp = 1 if arr.ndim == 1 else arr.shape[1]
+    return (f'<DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{name}" '
+            f'NumberOfComponents="{ncomp}" format="binary">{_b64(arr)}</DataArray>\n')
+
+
+def write_vtu(path: str, points: np.ndarray, triangles: np.ndarray,
+              point_data: dict[str, np.ndarray] | None = None,
+              cell_data: dict[str, np.ndarray] | None = None) -> None:
+    """Write a triangle surface as a VTK XML UnstructuredGrid (ParaView)."""
+    points = np.asarray(points, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="0.1" '
+             'byte_order="LittleEndian" header_type="UInt32">\n<UnstructuredGrid>\n'
+             f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(tri)}">\n',
+             "<Points>\n", _data_array("Points", points), "</Points>\n", "<Cells>\n",
+             _data_array("connectivity", tri.reshape(-1)),
+             _data_array("offsets", 3 * np.arange(1, len(tri) + 1, dtype=np.int64)),
+             _data_array("types", np.full(len(tri), 5, dtype=np.uint8)), "</Cells>\n",
+             "<PointData>\n"]
+    for name, arr in (point_data or {}).items():
+        parts.append(_data_array(name, np.asarray(arr, dtype=np.float64)))
+    parts.append("</PointData>\n<CellData>\n")
+    for name, arr in (cell_data or {}).items():
+        a = np.asarray(arr)
+        parts.append(_data_array(name, a.astype(np.float64 if a.dtype.kind == "f"
+                                                else np.int64)))
+    parts.append("</CellData>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
+        fh.write("".join(parts))
+
+
+def read_vtu_points(path: str) -> np.ndarray:
+    """Read back the points of a file written by :func:`write_vtu` (for tests)."""
+    import re
+
+    text = open(path).read()
+    m = re.search(r'Name="Points"[^>]*>([^<]+)<', text)
+    raw = base64.b64decode(m.group(1))
+    return np.frombuffer(raw[4:], dtype=np.float64).reshape(-1, 3)
+
+
+def spheroid_fit(x: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """Least-squares spheroid ``rho^2 / a^2 + z^2 / c^2 = 1`` about ``axis``.
+
+    Returns ``(a, c)``: equatorial and polar semi-axes of the best fit.
+    """
+    z = x @ axis
+    rho2 = np.einsum("ij,ij->i", x, x) - z**2
+    M = np.stack([rho2, z**2], axis=1)
+    coef, *_ = np.linalg.lstsq(M, np.ones(len(x)), rcond=None)
+    return float(coef[0] ** -0.5), float(coef[1] ** -0.5)
