@@ -255,21 +255,18 @@ def _gmsh_arrays():
 
 
 def _with_gmsh(build):
+    """Run ``build(gmsh)`` in a fresh gmsh session and return its triangles."""
     import gmsh
 
-    fresh = not gmsh.isInitialized()
-    if fresh:
-        gmsh.initialize(["-noenv"], readConfigFiles=False)
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.option.setNumber("General.Verbosity", 0)
+    gmsh.initialize(["-noenv"], readConfigFiles=False)
     try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.Verbosity", 0)
         gmsh.model.add("pshell")
         build(gmsh)
         return _gmsh_arrays()
     finally:
-        gmsh.model.remove()
-        if fresh:
-            gmsh.finalize()
+        gmsh.finalize()
 
 
 def gmsh_spheroid(a: float, c: float, size: float) -> SurfaceMesh:
