@@ -195,25 +195,33 @@ def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y, CY
             Y[3 + m, 3 + m, k] = -nrm[k]
             Y[1, 3 + m, k] = -tmp[k]
             Y[2, 3 + m, k] = -ac[k]
-    # CY[slot] = Cfull Y[slot]  (Cfull = blockdiag(Cm, Cb))
-    for t in range(6):
-        for r in range(6):
-            off = QD_CM if r < 3 else QD_CB
-            rr = r % 3
-            base = (r // 3) * 3
-            for k in range(3):
-                acc = 0.0
-                for q in range(3):
-                    acc += d[off + 3 * rr + q] * Y[t, base + q, k]
-                CY[t, r, k] = acc
-    for si in range(6):
-        for t in range(si, 6):
+    # Material part Z[s, t] = sum_rr' Y[s, r] Cfull[r, r'] Y[t, r'] (Cfull =
+    # blockdiag(Cm, Cb)), using the sparsity of Y: slot 0 (position) has no
+    # strain; the second-derivative slot 3+m enters only kappa_m, through -n.
+    Z[:] = 0.0
+    for si in range(1, 3):
+        for t in range(si, 3):
             for a in range(3):
                 for b in range(3):
                     acc = 0.0
-                    for r in range(6):
-                        acc += Y[si, r, a] * CY[t, r, b]
+                    for r in range(3):
+                        for q in range(3):
+                            acc += Y[si, r, a] * d[QD_CM + 3 * r + q] * Y[t, q, b]
+                            acc += Y[si, 3 + r, a] * d[QD_CB + 3 * r + q] * Y[t, 3 + q, b]
                     Z[si, t, a, b] = acc
+        for m in range(3):
+            for a in range(3):
+                acc = 0.0
+                for r in range(3):
+                    acc += Y[si, 3 + r, a] * d[QD_CB + 3 * r + m]
+                for b in range(3):
+                    Z[si, 3 + m, a, b] = -acc * nrm[b]
+    for m in range(3):
+        for m2 in range(m, 3):
+            cb = d[QD_CB + 3 * m + m2]
+            for a in range(3):
+                for b in range(3):
+                    Z[3 + m, 3 + m2, a, b] = cb * nrm[a] * nrm[b]
     # P = I - n n^T;  Mc = -(n cm^T + cm n^T + (sm/j) P) / j
     for a in range(3):
         for b in range(3):
@@ -322,7 +330,9 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
                     Wr = W[jj, si]
                     for ab in range(9):
                         Wr[ab] = 0.0
-                    for t in range(6):
+                    t0 = 1 if si == 0 or si >= 3 else 0
+                    t1 = 3 if si == 0 else 6
+                    for t in range(t0, t1):
                         coef = B[t, jj]
                         Zr = Zf[si, t]
                         for ab in range(9):
