@@ -53,7 +53,7 @@ def test_residual_and_tangent_match_serial(control):
 
 def test_imperfection_field_independent_of_ranks():
     par, ser = _pair(level=2, sigma=0.3, seed=9)
-    fp = par.qd[:, 0, 0] / ser.qd[par.local.cell_gid[par.local.owned_cells]][:, 0, 0]
+    fp = _qd_by_gid(par)[:, :, 0] / _qd_by_gid(ser)[:, :, 0]
     assert np.allclose(fp, 1.0, rtol=1e-12)
     # sigma = 0 is the perfect shell exactly, whatever the seed
     from pshell.options import ImperfectionOptions
@@ -63,8 +63,17 @@ def test_imperfection_field_independent_of_ranks():
                           np.ones(gid.size))
     perfect = make_model(PETSc.COMM_WORLD, level=2, sigma=0.0, seed=1)
     perfect2 = make_model(PETSc.COMM_WORLD, level=2, sigma=0.0, seed=2)
-    assert np.array_equal(perfect.qd, perfect2.qd)
-    assert np.abs(par.qd[..., 0] / perfect.qd[..., 0] - 1).max() > 0.1
+    assert np.array_equal(_qd_by_gid(perfect), _qd_by_gid(perfect2))
+    assert np.abs(_qd_by_gid(par)[:, 0, 0] / _qd_by_gid(perfect)[:, 0, 0] - 1).max() > 0.1
+
+
+def _qd_by_gid(model):
+    loc = model.local
+    parts = loc.comm.tompi4py().allgather((loc.cell_gid[loc.owned_cells], model.qd))
+    out = np.empty((loc.n_cells_global,) + model.qd.shape[1:])
+    for g, q in parts:
+        out[g] = q
+    return out
 
 
 def test_reference_volume_and_limit_points_match():

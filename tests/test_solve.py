@@ -15,6 +15,7 @@ def _w_theory(p, slenderness):
     return -p * (1 - NU) / (2 * (1.0 / slenderness))
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("level, sign", [(4, 1.0), (4, -1.0), (5, 1.0)])
 def test_isotropic_uniform_contraction(level, sign):
     """R/h = 50, p = +-0.1 p_ci: w_mean within 0.5 % of -pR^2(1-nu)/(2Eh), spread < 1 %."""
