@@ -44,7 +44,8 @@ def run_demo(level: int = 4, out: str = "demo-out", say=print) -> None:
         write_dataset(ds, path)
         rows.append(("volume", 1.0, ds))
         say(demo_table(rows, slender))
-        say(f"results and ParaView shapes (.vtu) in {out}/")
+        plot_prebuckling(out, slender)
+        say(f"results, ParaView shapes (.vtu) and prebuckling.png in {out}/")
 
 
 def demo_table(rows, slender: float) -> str:
@@ -67,3 +68,33 @@ def demo_table(rows, slender: float) -> str:
                      f"{wm / h:10.5f} {an_w} {spread:9.2e} {float(ds.dV_over_V0):11.4e} "
                      f"{an_v} {float(ds.aspect_ratio):9.5f} {int(ds.newton_its):4d}")
     return "\n".join(lines)
+
+
+def plot_prebuckling(out: str, slender: float) -> str:
+    """Radial displacement against polar angle for the pressure-controlled runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from .io import atomic_path, read_vtu_array
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for lam, style in ((1.0, "k."), (0.25, "C0."), (4.0, "C3.")):
+        path = os.path.join(out, f"pressure_lam{lam:g}.vtu")
+        ref = read_vtu_array(path, "reference")
+        w = read_vtu_array(path, "radial_displacement", 1)[:, 0]
+        theta = np.degrees(np.arccos(np.clip(ref[:, 2] / np.linalg.norm(ref, axis=1), -1, 1)))
+        ax.plot(theta, w * slender, style, ms=2, label=f"lam = {lam:g}")
+    ax.axhline(-0.1 * 0.4237, color="k", lw=0.8, ls="--", label="isotropic theory")
+    ax.set_xlabel("polar angle from the orthotropy axis (degrees)")
+    ax.set_ylabel("radial displacement w / h")
+    ax.set_title(f"prebuckling at p = 0.1 p_ci, R/h = {slender:g} (limit points of all vertices)")
+    ax.legend(markerscale=4, fontsize=8)
+    fig.tight_layout()
+    target = os.path.join(out, "prebuckling.png")
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return target

@@ -95,14 +95,22 @@ def write_vtu(path: str, points: np.ndarray, triangles: np.ndarray,
         fh.write("".join(parts))
 
 
-def read_vtu_points(path: str) -> np.ndarray:
-    """Read back the points of a file written by :func:`write_vtu` (for tests)."""
+def read_vtu_array(path: str, name: str, ncomp: int = 3) -> np.ndarray:
+    """Read back one float array of a file written by :func:`write_vtu`."""
     import re
 
-    text = open(path).read()
-    m = re.search(r'Name="Points"[^>]*>([^<]+)<', text)
+    with open(path) as fh:
+        text = fh.read()
+    m = re.search(rf'Name="{name}"[^>]*>([^<]+)<', text)
+    if m is None:
+        raise KeyError(f"{path}: no array {name!r}")
     raw = base64.b64decode(m.group(1))
-    return np.frombuffer(raw[4:], dtype=np.float64).reshape(-1, 3)
+    return np.frombuffer(raw[4:], dtype=np.float64).reshape(-1, ncomp)
+
+
+def read_vtu_points(path: str) -> np.ndarray:
+    """Points of a file written by :func:`write_vtu`."""
+    return read_vtu_array(path, "Points")
 
 
 def spheroid_fit(x: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
