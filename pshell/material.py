@@ -10,10 +10,9 @@ isotropic ``E / (2 (1 + nu))``).
 In the local orthonormal frame (e_m, e_z) and Voigt notation
 ``[eps_mm, eps_zz, 2 eps_mz]`` the plane-stress stiffness is::
 
-    Q = [[E_m, nu_zm E_m, 0], [nu_zm E_m, E_z, 0], [0, 0, G (1 - nu_zm nu_mz)]]
-        / (1 - nu_zm nu_mz)
+    Q = [[E_m / d, nu_zm E_m / d, 0], [nu_zm E_m / d, E_z / d, 0], [0, 0, G]]
 
-(the shear entry is exactly ``G``).  Units: moduli in units of ``E``.
+with ``d = 1 - nu_zm nu_mz``.  Units: moduli in units of ``E``.
 """
 
 from __future__ import annotations
@@ -139,7 +138,10 @@ class Material:
                                                   * slenderness**2)
 
     def p_local(self, slenderness: float) -> float:
-        """Local shallow-shell estimate ``2 sqrt(E_m E_z) h^2 / (R^2 sqrt(3 (1 - nu_zm nu_mz)))``."""
+        """Local shallow-shell estimate.
+
+        ``p = 2 sqrt(E_m E_z) h^2 / (R^2 sqrt(3 (1 - nu_zm nu_mz)))``.
+        """
         return 2.0 * math.sqrt(self.E_m * self.E_z) / (
             slenderness**2 * math.sqrt(3.0 * (1.0 - self.nu_zm * self.nu_mz)))
 

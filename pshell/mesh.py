@@ -243,7 +243,7 @@ def _gmsh_arrays():
     coords = np.asarray(coords).reshape(-1, 3)
     types, _etags, enodes = gmsh.model.mesh.getElements(dim=2)
     tris = []
-    for ty, nodes in zip(types, enodes):
+    for ty, nodes in zip(types, enodes, strict=True):
         if ty != 2:
             raise InputError("mesh file: only linear triangles (gmsh type 2) are supported")
         tris.append(np.asarray(nodes, dtype=np.int64).reshape(-1, 3))

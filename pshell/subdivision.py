@@ -23,7 +23,7 @@ after ``r_{N-1}`` and ``p, q`` the ring of ``v2`` after ``z``.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -206,7 +206,7 @@ def _subdivide_patch(tris: list[tuple[int, int, int]], npts: int):
     return S, fine, edges
 
 
-@lru_cache(maxsize=None)
+@cache
 def _regular_permutation() -> tuple[int, ...]:
     """Index in Stam's order of each point of the canonical regular patch."""
     tris = canonical_patch_triangles(6)
@@ -234,7 +234,7 @@ def regular_basis(v: float, w: float) -> np.ndarray:
     return box_spline_basis(v, w)[:, list(_regular_permutation())]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _irregular_step(valence: int):
     """Subdivision of the canonical patch and its four child patches.
 

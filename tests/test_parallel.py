@@ -45,7 +45,7 @@ def test_residual_and_tangent_match_serial(control):
         J.mult(v, Jv)
         prob.dF_dmu(w, mu, Fm)
         out.append([get_natural(prob, x) for x in (F, Jv, Fm)])
-    for (a, ae), (b, be) in zip(out[0], out[1]):
+    for (a, ae), (b, be) in zip(out[0], out[1], strict=True):
         scale = max(np.abs(b).max(), np.abs(be).max(), 1e-300)
         assert np.abs(a - b).max() <= 1e-12 * scale
         assert np.abs(ae - be).max() <= 1e-12 * scale
