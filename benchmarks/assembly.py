@@ -116,7 +116,8 @@ def main() -> None:
             print("RESULT " + json.dumps(res), flush=True)
         return
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1")
+               OMPI_MCA_rmaps_base_oversubscribe="1", OPENBLAS_NUM_THREADS="1",
+               OMP_NUM_THREADS="1")
     rows = []
     for level in args.levels:
         for ranks in args.ranks:

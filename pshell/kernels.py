@@ -158,7 +158,7 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
 
 
 @_jit
-def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y, CY,
+def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
                        P, Mc, S1, S2, SX, SC, T1, T2):
     """Reduced Hessian ``Z`` (6, 6, 3, 3) of ``U + p V`` at one quadrature point.
 
@@ -282,6 +282,12 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
                    blockpos, vrowptr, vals):
     """Add the Hessian of ``U + pressure * V`` into the CSR value array ``vals``.
 
+    Per element, with ``B_q`` the (6, n) basis rows at quadrature point ``q``
+    and ``Z_q`` the reduced Hessian, the element matrix is
+    ``K[I, J] = sum_q sum_st B_q[s, I] Z_q[s, t] B_q[t, J]``; it is computed as
+    two small matrix products per element (BLAS through ``np.dot``):
+    ``W_q = Z_q B_q`` and ``K = [B_1; ...; B_nq]^T [W_1; ...; W_nq]``.
+
     ``blockpos[e, I, J]`` is the position of the vertex block (patch[I],
     patch[J]) in the vertex-level CSR with row pointer ``vrowptr``; the
     dof-level CSR is its Kronecker expansion with 3x3 blocks (row ``3a+i``
@@ -290,7 +296,6 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
     """
     ne = patches.shape[0]
     nq = weights.shape[0]
-    nmax = patches.shape[1]
     s = np.empty((6, 3))
     eps = np.empty(3)
     kap = np.empty(3)
@@ -302,7 +307,6 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
     mb = np.empty(3)
     cm = np.empty(3)
     Y = np.empty((6, 6, 3))
-    CY = np.empty((6, 6, 3))
     P = np.empty((3, 3))
     Mc = np.empty((3, 3))
     S1 = np.empty((3, 3))
@@ -312,44 +316,28 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
     T1 = np.empty((3, 3))
     T2 = np.empty((3, 3))
     Z = np.empty((6, 6, 3, 3))
-    W = np.empty((nmax, 6, 9))
-    Ke = np.empty((nmax, nmax, 9))
+    Zt = np.empty((54, 6))
     for e in range(ne):
         n = size[e]
         pts = patches[e]
-        Ke[:n, :n] = 0.0
+        Bc = np.empty((nq, 6, n))
+        Wq = np.empty((nq, 54, n))
         for q in range(nq):
             B = basis[etype[e], q]
+            for t in range(6):
+                for jj in range(n):
+                    Bc[q, t, jj] = B[t, jj]
             _qp_state(B, n, pts, x, s)
             qp_reduced_hessian(s, qd[e, q], pressure * weights[q] / 3.0, Z, eps, kap, nrm,
-                               c, tmp, ac, nm, mb, cm, Y, CY, P, Mc, S1, S2, SX, SC, T1, T2)
-            # W[j, s] = sum_t B[t, j] Z[s, t]  (3x3 blocks flattened to 9)
-            Zf = Z.reshape(6, 6, 9)
-            for jj in range(n):
-                for si in range(6):
-                    Wr = W[jj, si]
-                    for ab in range(9):
-                        Wr[ab] = 0.0
-                    t0 = 1 if si == 0 or si >= 3 else 0
-                    t1 = 3 if si == 0 else 6
-                    for t in range(t0, t1):
-                        coef = B[t, jj]
-                        Zr = Zf[si, t]
-                        for ab in range(9):
-                            Wr[ab] += coef * Zr[ab]
-            for i in range(n):
-                for jj in range(i, n):
-                    Kr = Ke[i, jj]
-                    for si in range(6):
-                        coef = B[si, i]
-                        Wr = W[jj, si]
-                        for ab in range(9):
-                            Kr[ab] += coef * Wr[ab]
-        for i in range(n):
-            for jj in range(i + 1, n):
+                               c, tmp, ac, nm, mb, cm, Y, P, Mc, S1, S2, SX, SC, T1, T2)
+            for si in range(6):
                 for a in range(3):
                     for b in range(3):
-                        Ke[jj, i, 3 * b + a] = Ke[i, jj, 3 * a + b]
+                        for t in range(6):
+                            Zt[si * 9 + a * 3 + b, t] = Z[si, t, a, b]
+            np.dot(Zt, Bc[q], Wq[q])  # W[(s, a, b), J]
+        # Ke[I, (a, b, J)]
+        Ke = np.dot(Bc.reshape(nq * 6, n).T, Wq.reshape(nq * 6, 9 * n))
         for i in range(n):
             va = pts[i]
             rlen = vrowptr[va + 1] - vrowptr[va]
@@ -359,4 +347,4 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
                 for a in range(3):
                     ra = base + a * 3 * rlen
                     for b in range(3):
-                        vals[ra + b] += Ke[i, jj, 3 * a + b]
+                        vals[ra + b] += Ke[i, (3 * a + b) * n + jj]

@@ -286,22 +286,30 @@ def patch_basis(valence: int, v: float, w: float) -> np.ndarray:
     chain = np.eye(valence + 6)
     s1, s2 = 1.0, 1.0  # scale of first and second derivatives
     while True:
-        if v + w <= 0.5:
-            chain = mats[0] @ chain
-            v, w = 2 * v, 2 * w
-            s1, s2 = 2 * s1, 4 * s2
-            continue
-        if v >= 0.5:
-            k, v, w, sign = 1, 2 * v - 1, 2 * w, 1.0
-        elif w >= 0.5:
-            k, v, w, sign = 2, 2 * v, 2 * w - 1, 1.0
-        else:
-            k, v, w, sign = 3, 1 - 2 * v, 1 - 2 * w, -1.0
+        k, v, w, sign = child_of(v, w)
         chain = mats[k] @ chain
-        B = regular_basis(v, w) @ chain
-        B[1:3] *= 2 * sign * s1
-        B[3:6] *= 4 * s2
-        return B
+        s1, s2 = 2 * sign * s1, 4 * s2
+        if k != 0:
+            B = regular_basis(v, w) @ chain
+            B[1:3] *= s1
+            B[3:6] *= s2
+            return B
+
+
+def child_of(v: float, w: float) -> tuple[int, float, float, float]:
+    """Child triangle of one Loop step containing ``(v, w)``.
+
+    Returns ``(k, v', w', sign)``: child 0 at ``v0``, 1 at ``v1``, 2 at ``v2``,
+    3 the middle one (rotated by 180 degrees); ``(v', w')`` are its own
+    coordinates, ``d/dv = 2 sign d/dv'`` and ``d2/dv2 = 4 d2/dv'2``.
+    """
+    if v + w <= 0.5:
+        return 0, 2 * v, 2 * w, 1.0
+    if v >= 0.5:
+        return 1, 2 * v - 1, 2 * w, 1.0
+    if w >= 0.5:
+        return 2, 2 * v, 2 * w - 1, 1.0
+    return 3, 1 - 2 * v, 1 - 2 * w, -1.0
 
 
 def patch_order(next_ccw, v0: np.ndarray, v1: np.ndarray, v2: np.ndarray,

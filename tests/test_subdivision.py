@@ -46,14 +46,7 @@ def test_refinement_consistency():
     # by evaluation of the child patch that contains the point.
     mats, _ = sd._irregular_step(6)
     for v, w in POINTS:
-        if v + w <= 0.5:
-            k, vv, ww, s = 0, 2 * v, 2 * w, 1
-        elif v >= 0.5:
-            k, vv, ww, s = 1, 2 * v - 1, 2 * w, 1
-        elif w >= 0.5:
-            k, vv, ww, s = 2, 2 * v, 2 * w - 1, 1
-        else:
-            k, vv, ww, s = 3, 1 - 2 * v, 1 - 2 * w, -1
+        k, vv, ww, s = sd.child_of(v, w)
         child = sd.regular_basis(vv, ww) @ mats[k]
         child[1:3] *= 2 * s
         child[3:] *= 4
