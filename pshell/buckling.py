@@ -1,0 +1,66 @@
+"""Classical linear buckling of a pressure-loaded shell.
+
+With the linear prebuckling state ``u(p) = p u1`` (``K0 u1 = -dV``, ``K0``
+the bordered unloaded tangent), the tangent along the prebuckling path is
+``J(p) = K0 + p K_G + O(p^2)``; ``K_G = dJ/dp`` holds the geometric stiffness of
+the prebuckling stress and the load stiffness ``H_V`` of the follower
+pressure.  It is computed exactly up to O(p1^2) by the central difference
+``K_G = (J(p1 u1, p1) - J(-p1 u1, -p1)) / (2 p1)`` (the constant border
+rows cancel).  The bifurcation pressures solve ``K0 phi = p (-K_G) phi``,
+found by :func:`stability.eigen.eigenpairs` with shift-and-invert around 0
+(``K0`` is positive definite on the constrained space, so the lowest pressures
+are the eigenvalues nearest 0; the inertia check guarantees whole clusters).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+from stability.eigen import EigenResult, eigenpairs
+from stability.inertia import Factorization
+
+from .problems import PressureControl
+
+
+@dataclass
+class BucklingResult:
+    pressures: np.ndarray
+    modes: list
+    cut: bool
+    prebuckling: PETSc.Vec  # u1: displacement per unit pressure
+
+
+def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
+                    cluster_tol: float = 1e-6) -> BucklingResult:
+    """Lowest ``nev`` (whole clusters) bifurcation pressures and modes."""
+    w0 = problem.create_vec()
+    K0 = problem.create_matrix()
+    problem.jacobian(w0, 0.0, K0)
+    g = problem.create_vec()
+    problem.dF_dmu(w0, 0.0, g)
+    g.scale(-1.0)
+    u1 = problem.create_vec()
+    fac = Factorization(K0, prefix="stab_pre_")
+    fac.solve(g, u1)
+    fac.destroy()
+    p1 = 1e-3 * p_scale
+    Jp = problem.create_matrix()
+    Jm = problem.create_matrix()
+    wp = u1.copy()
+    wp.scale(p1)
+    wm = u1.copy()
+    wm.scale(-p1)
+    problem.jacobian(wp, p1, Jp)
+    problem.jacobian(wm, -p1, Jm)
+    # B = -K_G = (Jm - Jp) / (2 p1)
+    Jm.axpy(-1.0, Jp, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+    Jm.scale(1.0 / (2.0 * p1))
+    res: EigenResult = eigenpairs(K0, Jm, nev=nev, target=0.0, hermitian_b=False,
+                                  cluster_tol=cluster_tol,
+                                  n_constraints=problem.n_constraints)
+    Jp.destroy()
+    return BucklingResult(pressures=np.asarray(res.values), modes=res.vectors, cut=res.cut,
+                          prebuckling=u1)

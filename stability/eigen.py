@@ -1,0 +1,179 @@
+"""Eigenpairs of symmetric pencils with SLEPc (Krylov-Schur, shift-and-invert).
+
+Solves ``A x = lam B x`` for the eigenvalues closest to a target (default 0)
+with the spectral transformation ``(A - sigma B)^-1 B`` factorised once by
+MUMPS LDL^T.  ``B`` may be singular: with ``B = diag(1 on unknowns, 0 on
+multiplier rows)`` the infinite eigenvalues of the constraint rows map to 0
+under shift-and-invert and are never among the wanted ones, so only the
+constrained spectrum is returned.  Options prefix ``stab_`` (``-stab_eps_nev``,
+``-stab_eps_tol``, ``-stab_st_ksp_type``, ``-stab_st_pc_factor_mat_solver_type``).
+
+Clusters: a request for ``nev`` eigenvalues that would cut through a cluster
+of nearly equal ones (relative spread ``cluster_tol``) is extended to the
+whole cluster; if the extension does not close the cluster after
+``max_extend`` rounds the result says so (``cut = True``).  Krylov methods
+can miss copies of (nearly) repeated eigenvalues, so when the number of
+constraint rows is given the result is *verified* by Sylvester's law: the
+inertia of ``A - sigma B`` with ``sigma`` in the gap after the last returned
+cluster counts the eigenvalues below ``sigma`` (for ``A`` positive definite
+on the constrained space, or ``B`` positive semi-definite); missing copies
+trigger a solve with a larger subspace.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+from slepc4py import SLEPc
+
+from .inertia import DEFAULTS as FACTOR_DEFAULTS
+from .inertia import inertia
+
+EPS_DEFAULTS = {"eps_type": "krylovschur", "eps_tol": "1e-10", "eps_max_it": "500"}
+
+
+def _apply_defaults(prefix: str) -> None:
+    opts = PETSc.Options()
+    for key, value in EPS_DEFAULTS.items():
+        if not opts.hasName(prefix + key):
+            opts.setValue(prefix + key, value)
+    for key, value in FACTOR_DEFAULTS.items():
+        if not opts.hasName(prefix + "st_" + key):
+            opts.setValue(prefix + "st_" + key, value)
+
+
+@dataclass
+class EigenResult:
+    """Eigenvalues (ascending distance to the target) and eigenvectors."""
+
+    values: np.ndarray
+    vectors: list = field(repr=False)
+    cut: bool = False
+    residuals: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+
+def cluster_bounds(values: np.ndarray, tol: float) -> list[tuple[int, int]]:
+    """Split sorted ``values`` into clusters of relative spread ``<= tol``.
+
+    Consecutive values join a cluster while each differs from the cluster's
+    first by at most ``tol * |first|``.  Returns half-open index ranges.
+    """
+    out = []
+    start = 0
+    for i in range(1, len(values) + 1):
+        if i == len(values) or abs(values[i] - values[start]) > tol * abs(values[start]):
+            out.append((start, i))
+            start = i
+    return out
+
+
+def count_below(A: PETSc.Mat, B: PETSc.Mat | None, sigma: float, n_constraints: int,
+                prefix: str = "stab_") -> int:
+    """Number of eigenvalues of ``A x = lam B x`` below ``sigma`` (Sylvester)."""
+    M = A.copy()
+    if sigma != 0.0:
+        if B is None:
+            M.shift(-sigma)
+        else:
+            M.axpy(-sigma, B, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+    try:
+        return inertia(M, prefix + "count_").negative - n_constraints
+    finally:
+        M.destroy()
+
+
+def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
+               target: float = 0.0, hermitian_b: bool = True, cluster_tol: float = 1e-6,
+               max_extend: int = 3, n_constraints: int | None = None,
+               prefix: str = "stab_") -> EigenResult:
+    """The ``nev`` eigenpairs of ``A x = lam B x`` closest to ``target``.
+
+    Parameters
+    ----------
+    A, B
+        Symmetric matrices; ``B = None`` is the standard problem.
+    hermitian_b
+        ``B`` positive semi-definite (problem type GHEP with purification);
+        otherwise the pencil is treated as generalized non-Hermitian (GNHEP),
+        e.g. ``B = -K_G`` in linear buckling.
+    cluster_tol
+        Relative spread under which eigenvalues count as one cluster.
+    n_constraints
+        Number of constraint rows; enables the inertia check (see module
+        docstring).  The wanted eigenvalues must lie above ``target``.
+    """
+    _apply_defaults(prefix)
+    want = nev
+    ncv_factor = 2
+    res = None
+    for _round in range(max_extend + 1):
+        extra = max(4, want // 4)
+        res = _solve(A, B, want + extra, max(2 * (want + extra), want + extra + 16) *
+                     ncv_factor // 2, target, hermitian_b, prefix)
+        vals = res.values
+        if len(vals) <= want:
+            res.cut = True
+            want = want + extra
+            ncv_factor *= 2
+            continue
+        # ordered by value: all wanted eigenvalues lie on one side of the target
+        clusters = cluster_bounds(vals, cluster_tol)
+        end = next(e for s, e in clusters if e >= want)
+        if end == len(vals):
+            want = end + max(4, end // 2)
+            continue
+        if n_constraints is not None:
+            sigma = 0.5 * (vals[end - 1] + vals[end])
+            below = count_below(A, B, sigma, n_constraints, prefix)
+            below -= count_below(A, B, target, n_constraints, prefix) if target != 0 else 0
+            if below != end:
+                # missed copies of a (nearly) repeated eigenvalue: larger subspace
+                want = max(want, below)
+                ncv_factor *= 2
+                continue
+        res.values = vals[:end]
+        res.vectors = res.vectors[:end]
+        res.residuals = res.residuals[:end]
+        res.cut = False
+        return res
+    res.cut = True
+    return res
+
+
+def _solve(A, B, nev, ncv, target, hermitian_b, prefix) -> EigenResult:
+    eps = SLEPc.EPS().create(comm=A.getComm())
+    eps.setOptionsPrefix(prefix)
+    eps.setOperators(A, B)
+    if B is None:
+        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+    elif hermitian_b:
+        eps.setProblemType(SLEPc.EPS.ProblemType.GHEP)
+        eps.setPurify(True)
+    else:
+        eps.setProblemType(SLEPc.EPS.ProblemType.GNHEP)
+    eps.setDimensions(nev=nev, ncv=ncv)
+    eps.setTarget(target)
+    eps.setWhichEigenpairs(SLEPc.EPS.Which.TARGET_MAGNITUDE)
+    st = eps.getST()
+    st.setType(SLEPc.ST.Type.SINVERT)
+    eps.setFromOptions()
+    eps.solve()
+    n = eps.getConverged()
+    vals, vecs, resid = [], [], []
+    for i in range(n):
+        v = A.createVecs("right")
+        lam = eps.getEigenpair(i, v)
+        vals.append(lam.real)
+        resid.append(eps.computeError(i))
+        vecs.append(v)
+    eps.destroy()
+    order = np.argsort(np.abs(np.asarray(vals) - target), kind="stable")
+    vals = np.asarray(vals)[order]
+    # within the wanted set, report ascending values
+    return EigenResult(values=vals, vectors=[vecs[i] for i in order],
+                       residuals=np.asarray(resid)[order])
