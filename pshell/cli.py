@@ -50,7 +50,7 @@ def split_petsc_args(argv: list[str], known_short: set[str]) -> tuple[list[str],
     while i < len(argv):
         tok = argv[i]
         if (tok.startswith("-") and not tok.startswith("--") and len(tok) > 2
-                and not _is_number(tok) and tok[:2] not in known_short):
+                and not _is_number(tok) and tok not in known_short):
             petsc.append(tok)
             if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _is_number(argv[i + 1])):
                 petsc.append(argv[i + 1])
@@ -114,11 +114,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_output(path: str, ext: str) -> None:
+    """Reject an output path that cannot be written, before any work is done.
+
+    Checked on rank 0 (the writer) and broadcast, so every rank stops alike.
+    """
+    from mpi4py import MPI
+
+    err = None
+    if MPI.COMM_WORLD.rank == 0:
+        err = _output_problem(path, ext)
+    err = MPI.COMM_WORLD.bcast(err, root=0)
+    if err:
+        raise InputError(err)
+
+
+def _output_problem(path: str, ext: str) -> str | None:
     if not path.endswith(ext):
-        raise InputError(f"output file {path!r} must end in {ext}")
+        return f"output file {path!r} must end in {ext}"
+    if os.path.isdir(path):
+        return f"output file {path!r} is a directory"
     folder = os.path.dirname(os.path.abspath(path))
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise InputError(f"output folder {folder!r} is not a directory")
+    probe = folder
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        return f"output folder {folder!r} cannot be created ({probe!r} is not a directory)"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"output folder {folder!r} is not writable"
+    return None
 
 
 def cmd_solve(args) -> int:
@@ -128,6 +151,8 @@ def cmd_solve(args) -> int:
     from .static import LoadOptions, run_static
 
     _check_output(args.output, ".nc")
+    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
+    _check_output(shape, ".vtu")
     rule = args.poisson_rule or ("volume" if args.volume_fraction is not None else "pressure")
     shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
                          poisson_rule=rule, fixed_modulus=args.fixed_modulus,
@@ -139,12 +164,11 @@ def cmd_solve(args) -> int:
     if args.pressure_ratio is not None:
         pressure = args.pressure_ratio * shell.material.p_classical(shell.slenderness)
     load = LoadOptions(pressure=pressure, dV_over_V0=args.volume_fraction)
-    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
-    ds = run_static(shell, mesh, imp, load, PETSc.COMM_WORLD, shape_path=shape)
+    ds, shape_data = run_static(shell, mesh, imp, load, PETSc.COMM_WORLD, shape_path=shape)
     if ds is not None:
-        from .io import write_dataset
+        from .io import write_results
 
-        write_dataset(ds, args.output)
+        write_results(ds, args.output, shape_data, shape)
         _say(format_solve(ds))
     return 0
 
@@ -207,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
     except SolveError as err:
         _say(f"pshell: solve failed: {err}", file=sys.stderr)
         return EXIT_SOLVE
+    except OSError as err:
+        print(f"pshell: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        return EXIT_INPUT
 
 
 def entry() -> None:

@@ -12,7 +12,7 @@ import os
 
 from petsc4py import PETSc
 
-from .io import write_dataset
+from .io import write_results
 from .options import ImperfectionOptions, MeshOptions, ShellOptions
 from .static import LoadOptions, run_static
 
@@ -26,10 +26,10 @@ def run_demo(level: int = 4, out: str = "demo-out", say=print) -> None:
         shell = ShellOptions(slenderness=slender, lam=lam)
         p = 0.1 * shell.material.p_classical(slender)
         path = os.path.join(out, f"pressure_lam{lam:g}.nc")
-        ds = run_static(shell, mesh, ImperfectionOptions(), LoadOptions(pressure=p), comm,
-                        shape_path=path[:-3] + ".vtu")
+        ds, shape = run_static(shell, mesh, ImperfectionOptions(), LoadOptions(pressure=p),
+                               comm, shape_path=path[:-3] + ".vtu")
         if ds is not None:
-            write_dataset(ds, path)
+            write_results(ds, path, shape, path[:-3] + ".vtu")
             rows.append(("pressure", lam, ds))
     if comm.tompi4py().rank == 0:
         dv = float(rows[0][2].dV_over_V0)
@@ -38,10 +38,10 @@ def run_demo(level: int = 4, out: str = "demo-out", say=print) -> None:
     dv = comm.tompi4py().bcast(dv, root=0)
     shell = ShellOptions(slenderness=slender, lam=1.0)
     path = os.path.join(out, "volume_lam1.nc")
-    ds = run_static(shell, mesh, ImperfectionOptions(), LoadOptions(dV_over_V0=dv), comm,
-                    shape_path=path[:-3] + ".vtu")
+    ds, shape = run_static(shell, mesh, ImperfectionOptions(), LoadOptions(dV_over_V0=dv),
+                           comm, shape_path=path[:-3] + ".vtu")
     if ds is not None:
-        write_dataset(ds, path)
+        write_results(ds, path, shape, path[:-3] + ".vtu")
         rows.append(("volume", 1.0, ds))
         say(demo_table(rows, slender))
         plot_prebuckling(out, slender)

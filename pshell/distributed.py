@@ -38,15 +38,7 @@ class LocalMesh:
     vertex_global: np.ndarray   # (nv,) PETSc global vertex number
     n_vertices_global: int
     n_cells_global: int
-
-    @property
-    def vertex_range(self) -> tuple[int, int]:
-        """Half-open range of global vertex numbers owned by this rank."""
-        g = self.vertex_global[self.owned_vertices]
-        if g.size == 0:
-            n = int(self.comm.tompi4py().exscan(0) or 0)
-            return n, n
-        return int(g.min()), int(g.max()) + 1
+    vertex_range: tuple[int, int]  # half-open range of owned global vertex numbers
 
 
 def distribute_mesh(points: np.ndarray | None, tris: np.ndarray | None,
@@ -85,14 +77,20 @@ def distribute_mesh(points: np.ndarray | None, tris: np.ndarray | None,
             owner[np.asarray(il)] = ir[:, 0]
     num = dm.getVertexNumbering().getIndices()
     vglob = np.where(num < 0, -(num + 1), num).astype(np.int64)
+    owned_v = owner[v0:v1] == mpi.rank
+    n_owned = int(owned_v.sum())
+    start = mpi.exscan(n_owned) or 0  # collective on every rank
+    if n_owned and (vglob[owned_v].min() != start or vglob[owned_v].max() != start + n_owned - 1):
+        raise RuntimeError("owned vertices are not numbered contiguously")
     return LocalMesh(
         comm=comm, tris=tri, points=points_local,
         cell_gid=original[c0:c1].astype(np.int64),
         vertex_gid=(original[v0:v1] - n_cells).astype(np.int64),
         owned_cells=owner[c0:c1] == mpi.rank,
-        owned_vertices=owner[v0:v1] == mpi.rank,
+        owned_vertices=owned_v,
         vertex_owner=owner[v0:v1], vertex_global=vglob,
-        n_vertices_global=int(n_verts), n_cells_global=int(n_cells))
+        n_vertices_global=int(n_verts), n_cells_global=int(n_cells),
+        vertex_range=(int(start), int(start) + n_owned))
 
 
 def gather_natural(local: LocalMesh, values: np.ndarray) -> np.ndarray | None:

@@ -75,11 +75,17 @@ def fit_control_points(points: np.ndarray, tris: np.ndarray, tables: PatchTables
     B = tables.evaluation_matrix(n)
     A = (L.T @ L + B.T @ B).tocsr()
     X = target.project(points)
+    import inspect
+
+    tol_kw = "rtol" if "rtol" in inspect.signature(spla.cg).parameters else "tol"
     for _ in range(iterations):
         rhs = L.T @ target.project(L @ X) + B.T @ target.project(B @ X)
         X_new = np.empty_like(X)
         for k in range(3):
-            X_new[:, k], info = spla.cg(A, rhs[:, k], x0=X[:, k], tol=1e-13, atol=0.0, maxiter=2000)
+            X_new[:, k], info = spla.cg(A, rhs[:, k], x0=X[:, k], atol=0.0, maxiter=2000,
+                                        **{tol_kw: 1e-13})
+            if info < 0:
+                raise RuntimeError("reference-geometry fit: CG breakdown")
         X = X_new
     err = np.concatenate([target.radial_error(L @ X), target.radial_error(B @ X)])
     return X, float(np.abs(err).max() / target.size)

@@ -69,9 +69,27 @@ def _data_array(name: str, arr: np.ndarray) -> str:
             f'NumberOfComponents="{ncomp}" format="binary">{_b64(arr)}</DataArray>\n')
 
 
+def write_results(ds, path: str, shape: dict | None = None,
+                  shape_path: str | None = None) -> None:
+    """Write a Dataset and its shape file so that either both appear or neither.
+
+    Both are written under temporary names first and renamed at the end.
+    """
+    from contextlib import ExitStack
+
+    with ExitStack() as stack:
+        tmp_nc = stack.enter_context(atomic_path(path))
+        if shape is not None and shape_path:
+            tmp_vtu = stack.enter_context(atomic_path(shape_path))
+            write_vtu(tmp_vtu, shape["points"], shape["triangles"],
+                      point_data=shape.get("point_data"), cell_data=shape.get("cell_data"),
+                      atomic=False)
+        ds.to_netcdf(tmp_nc, engine="netcdf4")
+
+
 def write_vtu(path: str, points: np.ndarray, triangles: np.ndarray,
               point_data: dict[str, np.ndarray] | None = None,
-              cell_data: dict[str, np.ndarray] | None = None) -> None:
+              cell_data: dict[str, np.ndarray] | None = None, atomic: bool = True) -> None:
     """Write a triangle surface as a VTK XML UnstructuredGrid (ParaView)."""
     points = np.asarray(points, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
@@ -91,6 +109,10 @@ def write_vtu(path: str, points: np.ndarray, triangles: np.ndarray,
         parts.append(_data_array(name, a.astype(np.float64 if a.dtype.kind == "f"
                                                 else np.int64)))
     parts.append("</CellData>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+    if not atomic:
+        with open(path, "w") as fh:
+            fh.write("".join(parts))
+        return
     with atomic_path(path) as tmp, open(tmp, "w") as fh:
         fh.write("".join(parts))
 

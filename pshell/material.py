@@ -74,9 +74,11 @@ class Material:
         if not isinstance(self.nu, (int, float)) or not math.isfinite(self.nu):
             raise InputError(f"Poisson ratio nu must be a finite number, got {self.nu!r}")
         if not -1.0 < self.nu_eff < 1.0:
-            raise InputError(f"Poisson ratio nu = {self.nu_eff:g} gives a stiffness that is "
-                             "not positive definite: need -1 < nu < 1 "
-                             "(nu_zm * nu_mz = nu^2 < 1)")
+            bound = 1.0 if self.poisson_rule == "pressure" else math.sqrt(
+                max(self.lam, 1.0 / self.lam))
+            raise InputError(f"Poisson ratio nu = {self.nu:g} gives a stiffness that is not "
+                             f"positive definite: with the {self.poisson_rule!r} rule and "
+                             f"lam = {self.lam:g} need {-bound:g} < nu < {bound:g}")
         Q = self.Q
         if np.linalg.eigvalsh(Q).min() <= 0:
             raise InputError("plane-stress stiffness Q is not positive definite "

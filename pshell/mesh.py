@@ -185,6 +185,21 @@ def validate(points: np.ndarray, tris: np.ndarray, source: str = "mesh") -> Surf
     if val.min() < 3 or val.max() > MAX_VALENCE:
         raise InputError(f"{source}: vertex valence {int(val.min())}..{int(val.max())} "
                          f"outside the supported 3..{MAX_VALENCE}")
+    # every vertex's triangles must form a single fan (no pinched vertices)
+    nxt = NextCCW(tris, n)
+    first = np.zeros(n, dtype=np.int64)
+    first[tris[:, 0]] = tris[:, 1]
+    first[tris[:, 1]] = tris[:, 2]
+    first[tris[:, 2]] = tris[:, 0]
+    cur = first.copy()
+    cycle = np.zeros(n, dtype=np.int64)
+    verts = np.arange(n)
+    for step in range(1, MAX_VALENCE + 1):
+        cur = nxt(verts, cur)
+        cycle[(cycle == 0) & (cur == first)] = step
+    if (cycle != val).any():
+        raise InputError(f"{source}: non-manifold (pinched) vertex: its triangles form "
+                         "several fans")
     # Components: a single closed sheet is required.
     euler = n - edges.shape[0] + tris.shape[0]
     if euler != 2:

@@ -18,6 +18,7 @@ from petsc4py import PETSc
 
 from . import mesh as meshmod
 from .distributed import LocalMesh, distribute_mesh
+from .errors import InputError
 from .geometry import Spheroid, fit_control_points, quadrature_data
 from .options import ImperfectionOptions, MeshOptions, ShellOptions
 from .patches import PatchTables, build_patches, limit_matrix
@@ -61,6 +62,11 @@ def _global_mesh(opts: MeshOptions) -> tuple[meshmod.SurfaceMesh, Spheroid]:
         return meshmod.gmsh_spheroid(a * s, c * s, opts.size), Spheroid(a * s, c * s)
     m = meshmod.read_mesh(opts.path)
     p = m.points / np.linalg.norm(m.points, axis=1, keepdims=True)
+    t = p[m.triangles]
+    normal = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    if (np.einsum("ij,ij->i", normal, t.sum(axis=1)) <= 0).any():
+        raise InputError(f"mesh file {opts.path!r}: the surface is not star-shaped about the "
+                         "origin, so its radial projection on the unit sphere folds; centre it")
     return meshmod.SurfaceMesh(p, m.triangles), Spheroid(1.0, 1.0)
 
 

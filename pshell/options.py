@@ -106,8 +106,8 @@ class MeshOptions:
                                          or not 0 <= self.level <= 7):
             raise InputError(f"mesh level must be an integer in 0..7, got {self.level!r}")
         if self.kind in ("sphere", "spheroid") and (
-                not math.isfinite(self.size) or not 0 < self.size <= 0.5):
-            raise InputError(f"mesh size must be in (0, 0.5], got {self.size!r}")
+                not math.isfinite(self.size) or not 0.02 <= self.size <= 0.5):
+            raise InputError(f"mesh size must be in [0.02, 0.5] (R = 1), got {self.size!r}")
         if self.kind == "spheroid" and (len(self.axes) != 2 or min(self.axes) <= 0):
             raise InputError(f"spheroid axes must be two positive numbers, got {self.axes!r}")
         if self.kind == "file" and not self.path:

@@ -152,7 +152,7 @@ def limit_matrix(tris: np.ndarray, n_points: int) -> sp.csr_matrix:
     a = tris.reshape(-1)
     b = np.roll(tris, -1, axis=1).reshape(-1)
     val = valences(tris, n_points)
-    chi = np.array([limit_weight(k) if k >= 3 else 0.0 for k in range(int(val.max()) + 1)])
+    chi = np.array([limit_weight(k) if k >= 3 else 0.0 for k in range(int(val.max(initial=0)) + 1)])
     rows = np.concatenate([np.arange(n_points), a])
     cols = np.concatenate([np.arange(n_points), b])
     data = np.concatenate([1.0 - val * chi[val], chi[val[a]]])

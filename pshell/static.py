@@ -7,6 +7,7 @@ communicator and returns the result Dataset on rank 0 (``None`` elsewhere).
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import asdict, dataclass
 
@@ -51,10 +52,14 @@ class LoadOptions:
 
 def run_static(shell: ShellOptions, mesh: MeshOptions, imperfection: ImperfectionOptions,
                load: LoadOptions, comm: PETSc.Comm, shape_path: str | None = None):
-    """Solve one equilibrium; returns ``(dataset or None, shape arrays or None)``."""
+    """Solve one equilibrium.
+
+    Returns ``(dataset, shape)`` on rank 0 and ``(None, None)`` elsewhere;
+    ``shape`` holds the deformed limit surface for :func:`pshell.io.write_results`.
+    """
     import xarray as xr
 
-    from .io import provenance, spheroid_fit, write_vtu
+    from .io import provenance, spheroid_fit
 
     t0 = time.perf_counter()
     model = build_model(shell, mesh, imperfection, comm)
@@ -74,7 +79,7 @@ def run_static(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
     wall = time.perf_counter() - t0
     mpi = comm.tompi4py()
     if mpi.rank != 0:
-        return None
+        return None, None
     mat = shell.material
     ref, disp = lim[:, 0], lim[:, 1]
     cur = ref + disp
@@ -116,11 +121,10 @@ def run_static(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
         attrs["load_dV_over_V0"] = load.dV_over_V0
     attrs.update(provenance())
     ds.attrs.update({k: (list(v) if isinstance(v, tuple) else v) for k, v in attrs.items()})
+    shape = {"points": cur, "triangles": model.global_mesh.triangles,
+             "point_data": {"displacement": disp, "reference": ref,
+                            "radial_displacement": np.einsum(
+                                "ij,ij->i", disp, ref / np.linalg.norm(ref, axis=1)[:, None])}}
     if shape_path:
-        gm = model.global_mesh
-        write_vtu(shape_path, cur, gm.triangles,
-                  point_data={"displacement": disp, "reference": ref,
-                              "radial_displacement": np.einsum(
-                                  "ij,ij->i", disp, ref / np.linalg.norm(ref, axis=1)[:, None])})
-        ds.attrs["shape_file"] = shape_path
-    return ds
+        ds.attrs["shape_file"] = os.path.basename(shape_path)
+    return ds, shape

@@ -144,3 +144,44 @@ def test_petsc_options_pass_through(tmp_path):
              "-pshell_snes_max_it", "1"])
     assert r.returncode == 3 and "did not converge" in r.stderr
     assert not os.path.exists(str(out) + ".2.nc")
+
+
+@pytest.mark.parametrize("target", ["isdir", "/proc/pshell-x.nc", "shape:/proc/pshell.vtu",
+                                    "shape:bad.txt"])
+def test_unwritable_output_rejected_before_solving(tmp_path, target):
+    out = tmp_path / "r.nc"
+    extra = []
+    if target == "isdir":
+        out = tmp_path / "d.nc"
+        out.mkdir()
+    elif target.startswith("shape:"):
+        extra = ["--shape", target[6:] if target[6] == "/" else str(tmp_path / target[6:])]
+    else:
+        out = target
+    r = run(["solve", "--level", "2", "--pressure", "1e-5", "-o", str(out), *extra])
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("pshell: error:")
+    assert "Traceback" not in r.stderr
+    assert not [f for f in os.listdir(tmp_path) if f.endswith(".vtu") or f.startswith(".tmp")]
+
+
+def test_petsc_options_with_our_short_letters(tmp_path):
+    # -options_left / -vec_type start like -o / -v but belong to PETSc
+    out = tmp_path / "o.nc"
+    r = run(["solve", "--level", "2", "--pressure", "1e-5", "-o", str(out),
+             "-options_left", "0", "-vec_type", "standard"])
+    assert r.returncode == 0, r.stderr
+
+
+def test_three_and_four_ranks_same_result(tmp_path):
+    base = ["solve", "--level", "1", "--lam", "2", "--pressure-ratio", "0.1"]
+    ref = tmp_path / "s.nc"
+    assert run([*base, "-o", str(ref)]).returncode == 0
+    da = xr.load_dataset(ref)
+    for n in (3, 4):
+        out = tmp_path / f"p{n}.nc"
+        r = run([*base, "-o", str(out)], mpi=n)
+        assert r.returncode == 0, r.stderr
+        db = xr.load_dataset(out)
+        for v in ("w_mean", "w_min", "w_max", "energy_membrane"):
+            assert abs(float(da[v]) - float(db[v])) <= 1e-10 * abs(float(da[v])), (n, v)

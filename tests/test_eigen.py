@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 from petsc4py import PETSc
+from test_inertia import _dist_matrix, _spd_with_spectrum
 
 from stability.eigen import cluster_bounds, eigenpairs
-from test_inertia import _dist_matrix, _spd_with_spectrum
 
 pytestmark = pytest.mark.mpi
 

@@ -48,21 +48,40 @@ def test_rejects_inconsistent_orientation():
         M.validate(m.points, t)
 
 
-def test_rejects_non_manifold():
+def _glued_spheres(pinches: int):
+    """Two icospheres sharing ``pinches`` vertices (non-manifold, but closed and
+    consistently oriented; two pinches keep the Euler characteristic at 2)."""
     m = M.icosphere(1)
-    # a second sphere glued at one vertex: non-manifold vertex
-    p2 = m.points + np.array([2.0, 0, 0])
-    far = np.argmax(m.points[:, 0])
-    near = np.argmin(p2[:, 0])
+    p2 = m.points * 0.5 + np.array([1.5, 0, 0])
     t2 = m.triangles + m.n_points
-    t2[t2 == near + m.n_points] = far
     pts = np.vstack([m.points, p2])
+    for k in range(pinches):
+        a, b = k, k + 5  # vertices of the two spheres merged into one
+        t2[t2 == b + m.n_points] = a
+    return pts, np.vstack([m.triangles, t2])
+
+
+@pytest.mark.parametrize("pinches", [1, 2])
+def test_rejects_pinched_vertices(pinches):
+    pts, tris = _glued_spheres(pinches)
     with pytest.raises(InputError, match="non-manifold|sheet"):
-        M.validate(pts, np.vstack([m.triangles, t2]))
-    # an edge shared by three triangles
-    t = np.vstack([m.triangles, [[m.triangles[0, 0], m.triangles[0, 1], 5]]])
-    with pytest.raises(InputError):
-        M.validate(m.points, t)
+        M.validate(pts, tris)
+
+
+def test_pinch_check_reached():
+    # two pinches pass the Euler test; only the fan walk can reject them
+    pts, tris = _glued_spheres(2)
+    with pytest.raises(InputError, match="pinched"):
+        M.validate(pts, tris)
+
+
+def test_rejects_edge_with_three_triangles():
+    m = M.icosphere(1)
+    a, b = m.triangles[0, 0], m.triangles[0, 1]
+    far = int(np.argmax(np.linalg.norm(m.points - m.points[a], axis=1)))
+    extra = np.array([[a, b, far], [b, a, far]])
+    with pytest.raises(InputError, match="more than two"):
+        M.validate(m.points, np.vstack([m.triangles, extra]))
 
 
 def test_gmsh_sphere_and_spheroid():

@@ -59,6 +59,30 @@ def test_orthotropic_spheroid(lam, prolate):
     assert (aspect > 1.0 + 1e-4) if prolate else (aspect < 1.0 - 1e-4)
 
 
+def test_constraint_forces_small_on_unstructured_mesh():
+    """On an unsymmetric (gmsh) mesh the discrete pressure resultant is zero only up
+    to the quadrature error of the closed-surface integral of n dA; the rigid-body
+    multipliers absorb it and stay a tiny fraction of the load."""
+    from pshell.model import build_model
+    from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+
+    shell = ShellOptions(slenderness=50.0)
+    model = build_model(shell, MeshOptions(kind="sphere", size=0.2), ImperfectionOptions(),
+                        PETSc.COMM_WORLD)
+    p = 0.1 * shell.material.p_classical(50.0)
+    prob = PressureControl(model)
+    w, res = solve_static(prob, p)
+    assert res.converged
+    obs = prob.observe(w, p)
+    g = prob.create_vec()
+    prob.dF_dmu(w, p, g)
+    _u, mu = prob.split(w)
+    # |C^T mu| against the pressure load |p dV| (rows of C have norm alpha)
+    ratio = prob.alpha * np.linalg.norm(mu) / (p * g.norm())
+    assert 0 < ratio < 1e-5
+    assert abs(obs["w_mean"] / _w_theory(p, 50.0) - 1) < 5e-3
+
+
 def test_rigid_modes_removed_without_stress():
     """The unloaded constrained tangent has no zero eigenvalue and its spectrum
     is exactly the non-zero spectrum of the unconstrained stiffness."""

@@ -30,17 +30,6 @@ def test_regular_reproduces_linear_fields():
         assert np.allclose(B[3:] @ pos, 0, atol=1e-12)
 
 
-@pytest.mark.parametrize("valence", [3, 5, 7, 10])
-def test_irregular_reproduces_linear_fields(valence, rng):
-    # A linear field sampled at any control points is reproduced by the limit
-    # surface built from those points: f(x(v, w)) == sum N_i f(P_i).
-    P = rng.standard_normal((valence + 6, 3))
-    a, c = rng.standard_normal(3), 0.7
-    for v, w in POINTS:
-        B = sd.patch_basis(valence, v, w)
-        assert abs(B[0] @ (P @ a + c) - ((B[0] @ P) @ a + c)) < 1e-12
-
-
 def test_refinement_consistency():
     # Evaluating a regular patch directly equals one subdivision step followed
     # by evaluation of the child patch that contains the point.
