@@ -28,13 +28,13 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q tests
-	$(MPIEXEC) $(PY) -m pytest -q -m mpi tests
+	timeout 1500 $(MPIEXEC) $(PY) -m pytest -q -m mpi tests
 
 test-serial: setup
 	$(PY) -m pytest -q tests
 
 test-mpi: setup
-	$(MPIEXEC) $(PY) -m pytest -q -m mpi tests
+	timeout 1500 $(MPIEXEC) $(PY) -m pytest -q -m mpi tests
 
 bench: setup
 	$(PY) benchmarks/assembly.py

@@ -125,7 +125,8 @@ def main() -> None:
                    "--worker", "--levels", str(level), "--repeat", str(args.repeat),
                    "--quadrature", str(args.quadrature)]
             out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
-            line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+            line = [ln[ln.index("RESULT "):] for ln in out.stdout.splitlines()
+                    if "RESULT " in ln][-1]
             rows.append(json.JSONDecoder().raw_decode(line[7:])[0])
             print_row(rows[-1], header=len(rows) == 1)
     by = {(r["level"], r["ranks"]): r for r in rows}

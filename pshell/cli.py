@@ -1,4 +1,4 @@
-"""Command line: ``pshell solve | info | demo``.
+"""Command line: ``pshell solve | buckle | info | demo``.
 
 Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
@@ -103,6 +103,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shape", default=None,
                    help="ParaView file of the deformed shape (default: OUTPUT with .vtu)")
     p.set_defaults(func=cmd_solve)
+    p = sub.add_parser("buckle", help="classical linear buckling under external pressure")
+    _add_model_args(p)
+    p.add_argument("--nev", type=int, default=40,
+                   help="number of modes (extended to whole clusters; default 40)")
+    p.add_argument("-o", "--output", required=True, help="result Dataset (.nc)")
+    p.add_argument("--shape", default=None,
+                   help="ParaView file of the modes (default: OUTPUT with .vtu)")
+    p.set_defaults(func=cmd_buckle)
     p = sub.add_parser("info", help="summarise a result file")
     p.add_argument("file")
     p.set_defaults(func=cmd_info)
@@ -147,19 +155,13 @@ def _output_problem(path: str, ext: str) -> str | None:
 def cmd_solve(args) -> int:
     from petsc4py import PETSc
 
-    from .options import ImperfectionOptions, MeshOptions, ShellOptions
     from .static import LoadOptions, run_static
 
     _check_output(args.output, ".nc")
     shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
     _check_output(shape, ".vtu")
     rule = args.poisson_rule or ("volume" if args.volume_fraction is not None else "pressure")
-    shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
-                         poisson_rule=rule, fixed_modulus=args.fixed_modulus,
-                         polar_axis=tuple(args.polar_axis))
-    mesh = MeshOptions(kind=args.mesh, level=args.level, size=args.mesh_size,
-                       axes=tuple(args.axes), path=args.mesh_file, quadrature=args.quadrature)
-    imp = ImperfectionOptions(sigma=args.sigma, seed=args.seed)
+    shell, mesh, imp = _model_options(args, rule)
     pressure = args.pressure
     if args.pressure_ratio is not None:
         pressure = args.pressure_ratio * shell.material.p_classical(shell.slenderness)
@@ -170,6 +172,37 @@ def cmd_solve(args) -> int:
 
         write_results(ds, args.output, shape_data, shape)
         _say(format_solve(ds))
+    return 0
+
+
+def _model_options(args, rule: str):
+    from .options import ImperfectionOptions, MeshOptions, ShellOptions
+
+    shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
+                         poisson_rule=rule, fixed_modulus=args.fixed_modulus,
+                         polar_axis=tuple(args.polar_axis))
+    mesh = MeshOptions(kind=args.mesh, level=args.level, size=args.mesh_size,
+                       axes=tuple(args.axes), path=args.mesh_file, quadrature=args.quadrature)
+    return shell, mesh, ImperfectionOptions(sigma=args.sigma, seed=args.seed)
+
+
+def cmd_buckle(args) -> int:
+    from petsc4py import PETSc
+
+    from .buckle_job import format_buckle, run_buckle
+
+    _check_output(args.output, ".nc")
+    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
+    _check_output(shape, ".vtu")
+    if not 1 <= args.nev <= 2000:
+        raise InputError(f"--nev must be in 1..2000, got {args.nev}")
+    shell, mesh, imp = _model_options(args, args.poisson_rule or "pressure")
+    ds, shape_data = run_buckle(shell, mesh, imp, args.nev, PETSc.COMM_WORLD)
+    if ds is not None:
+        from .io import write_results
+
+        write_results(ds, args.output, shape_data, shape)
+        _say(format_buckle(ds))
     return 0
 
 
@@ -199,6 +232,10 @@ def cmd_info(args) -> int:
         raise InputError(f"{args.file!r} is not a readable netCDF file ({exc})") from None
     if "control" in ds.attrs and "w_mean" in ds:
         _say(format_solve(ds))
+    elif "mode" in ds.dims and "degree" in ds:
+        from .buckle_job import format_buckle
+
+        _say(format_buckle(ds))
     else:
         _say(str(ds))
     return 0

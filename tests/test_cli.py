@@ -185,3 +185,20 @@ def test_three_and_four_ranks_same_result(tmp_path):
         db = xr.load_dataset(out)
         for v in ("w_mean", "w_min", "w_max", "energy_membrane"):
             assert abs(float(da[v]) - float(db[v])) <= 1e-10 * abs(float(da[v])), (n, v)
+
+
+def test_buckle_cli_one_and_two_ranks(tmp_path):
+    base = ["buckle", "--slenderness", "20", "--level", "2", "--nev", "10"]
+    a, b = tmp_path / "b1.nc", tmp_path / "b2.nc"
+    r = run([*base, "-o", str(a)])
+    assert r.returncode == 0, r.stderr
+    assert "degree" in r.stdout and "mult" in r.stdout
+    r2 = run([*base, "-o", str(b)], mpi=2)
+    assert r2.returncode == 0, r2.stderr
+    da, db = xr.load_dataset(a), xr.load_dataset(b)
+    for v in ("pressure", "pressure_over_pci", "degree", "degree_fraction"):
+        assert v in da
+    assert da.sizes["mode"] == db.sizes["mode"] >= 10
+    assert np.allclose(da.pressure, db.pressure, rtol=1e-8)
+    assert (da.degree.values == db.degree.values).all()
+    assert b.with_suffix(".vtu").exists()
