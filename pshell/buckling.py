@@ -43,9 +43,8 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     problem.dF_dmu(w0, 0.0, g)
     g.scale(-1.0)
     u1 = problem.create_vec()
-    fac = Factorization(K0, prefix="stab_pre_")
+    fac = Factorization(K0, prefix="stab_st_")
     fac.solve(g, u1)
-    fac.destroy()
     p1 = 1e-3 * p_scale
     Jp = problem.create_matrix()
     Jm = problem.create_matrix()
@@ -60,7 +59,8 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     Jm.scale(1.0 / (2.0 * p1))
     res: EigenResult = eigenpairs(K0, Jm, nev=nev, target=0.0, hermitian_b=False,
                                   cluster_tol=cluster_tol,
-                                  n_constraints=problem.n_constraints)
+                                  n_constraints=problem.n_constraints, factorization=fac)
+    fac.destroy()
     Jp.destroy()
     return BucklingResult(pressures=np.asarray(res.values), modes=res.vectors, cut=res.cut,
                           prebuckling=u1)

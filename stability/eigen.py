@@ -90,7 +90,7 @@ def count_below(A: PETSc.Mat, B: PETSc.Mat | None, sigma: float, n_constraints: 
 def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
                target: float = 0.0, hermitian_b: bool = True, cluster_tol: float = 1e-6,
                max_extend: int = 3, n_constraints: int | None = None,
-               prefix: str = "stab_") -> EigenResult:
+               factorization=None, prefix: str = "stab_") -> EigenResult:
     """The ``nev`` eigenpairs of ``A x = lam B x`` closest to ``target``.
 
     Parameters
@@ -106,6 +106,9 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     n_constraints
         Number of constraint rows; enables the inertia check (see module
         docstring).  The wanted eigenvalues must lie above ``target``.
+    factorization
+        A :class:`stability.inertia.Factorization` of ``A`` to reuse as the
+        shift-and-invert solver when ``target == 0`` (saves one factorisation).
     """
     _apply_defaults(prefix)
     want = nev
@@ -113,8 +116,11 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     res = None
     for _round in range(max_extend + 1):
         extra = max(4, want // 4)
-        res = _solve(A, B, want + extra, max(2 * (want + extra), want + extra + 16) *
-                     ncv_factor // 2, target, hermitian_b, prefix)
+        # a generous subspace: Krylov methods find copies of (nearly) repeated
+        # eigenvalues only through rounding, and more slowly the smaller it is
+        res = _solve(A, B, want + extra, (3 * (want + extra) + 16) * ncv_factor // 2,
+                     target, hermitian_b, prefix,
+                     factorization if target == 0.0 else None)
         vals = res.values
         if len(vals) <= want:
             res.cut = True
@@ -145,7 +151,7 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     return res
 
 
-def _solve(A, B, nev, ncv, target, hermitian_b, prefix) -> EigenResult:
+def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None) -> EigenResult:
     eps = SLEPc.EPS().create(comm=A.getComm())
     eps.setOptionsPrefix(prefix)
     eps.setOperators(A, B)
@@ -161,6 +167,10 @@ def _solve(A, B, nev, ncv, target, hermitian_b, prefix) -> EigenResult:
     eps.setWhichEigenpairs(SLEPc.EPS.Which.TARGET_MAGNITUDE)
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
+    if factorization is not None:
+        # sigma = 0: the operator is A itself, already factorised
+        st.setMatMode(SLEPc.ST.MatMode.INPLACE)
+        st.setKSP(factorization.ksp)
     eps.setFromOptions()
     eps.solve()
     n = eps.getConverged()
