@@ -49,7 +49,7 @@ def analytic_spectrum(slenderness: float, nu: float, degrees) -> np.ndarray:
 
 
 def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: ImperfectionOptions,
-               nev: int, comm: PETSc.Comm, cluster_tol: float = 1e-6):
+               nev: int, comm: PETSc.Comm, cluster_tol: float = 1e-3):
     """Linear buckling of a pressure-loaded shell; ``(dataset, shapes)`` on rank 0."""
     import xarray as xr
 

@@ -35,7 +35,12 @@ class BucklingResult:
 
 def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
                     cluster_tol: float = 1e-6) -> BucklingResult:
-    """Lowest ``nev`` (whole clusters) bifurcation pressures and modes."""
+    """Lowest ``nev`` (whole clusters) positive bifurcation pressures and modes.
+
+    Only external pressures (``p > 0``) are returned: orthotropic spheres can
+    also bifurcate under internal pressure (negative eigenvalues of the
+    pencil), which is not the collapse studied here.
+    """
     w0 = problem.create_vec()
     K0 = problem.create_matrix()
     problem.jacobian(w0, 0.0, K0)
@@ -59,7 +64,8 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     Jm.scale(1.0 / (2.0 * p1))
     res: EigenResult = eigenpairs(K0, Jm, nev=nev, target=0.0, hermitian_b=False,
                                   cluster_tol=cluster_tol,
-                                  n_constraints=problem.n_constraints, factorization=fac)
+                                  n_constraints=problem.n_constraints, factorization=fac,
+                                  above_target=True)
     fac.destroy()
     Jp.destroy()
     return BucklingResult(pressures=np.asarray(res.values), modes=res.vectors, cut=res.cut,

@@ -107,6 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     p.add_argument("--nev", type=int, default=40,
                    help="number of modes (extended to whole clusters; default 40)")
+    p.add_argument("--cluster-tol", type=float, default=1e-3,
+                   help="relative spread of a cluster of nearly equal pressures (default 1e-3)")
     p.add_argument("-o", "--output", required=True, help="result Dataset (.nc)")
     p.add_argument("--shape", default=None,
                    help="ParaView file of the modes (default: OUTPUT with .vtu)")
@@ -196,8 +198,11 @@ def cmd_buckle(args) -> int:
     _check_output(shape, ".vtu")
     if not 1 <= args.nev <= 2000:
         raise InputError(f"--nev must be in 1..2000, got {args.nev}")
+    if not 0 <= args.cluster_tol < 0.1:
+        raise InputError(f"--cluster-tol must be in [0, 0.1), got {args.cluster_tol}")
     shell, mesh, imp = _model_options(args, args.poisson_rule or "pressure")
-    ds, shape_data = run_buckle(shell, mesh, imp, args.nev, PETSc.COMM_WORLD)
+    ds, shape_data = run_buckle(shell, mesh, imp, args.nev, PETSc.COMM_WORLD,
+                                cluster_tol=args.cluster_tol)
     if ds is not None:
         from .io import write_results
 

@@ -90,7 +90,8 @@ def count_below(A: PETSc.Mat, B: PETSc.Mat | None, sigma: float, n_constraints: 
 def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
                target: float = 0.0, hermitian_b: bool = True, cluster_tol: float = 1e-6,
                max_extend: int = 3, n_constraints: int | None = None,
-               factorization=None, prefix: str = "stab_") -> EigenResult:
+               factorization=None, above_target: bool = False,
+               prefix: str = "stab_") -> EigenResult:
     """The ``nev`` eigenpairs of ``A x = lam B x`` closest to ``target``.
 
     Parameters
@@ -109,6 +110,10 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     factorization
         A :class:`stability.inertia.Factorization` of ``A`` to reuse as the
         shift-and-invert solver when ``target == 0`` (saves one factorisation).
+    above_target
+        Keep only eigenvalues above the target (e.g. buckling under external,
+        not internal, pressure); the inertia check then counts the eigenvalues
+        in ``(target, sigma)``.
     """
     _apply_defaults(prefix)
     want = nev
@@ -121,6 +126,11 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
         res = _solve(A, B, want + extra, (3 * (want + extra) + 16) * ncv_factor // 2,
                      target, hermitian_b, prefix,
                      factorization if target == 0.0 else None)
+        if above_target:
+            keep = np.nonzero(res.values > target)[0]
+            res.values = res.values[keep]
+            res.vectors = [res.vectors[i] for i in keep]
+            res.residuals = res.residuals[keep]
         vals = res.values
         if len(vals) <= want:
             res.cut = True
@@ -136,7 +146,10 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
         if n_constraints is not None:
             sigma = 0.5 * (vals[end - 1] + vals[end])
             below = count_below(A, B, sigma, n_constraints, prefix)
-            below -= count_below(A, B, target, n_constraints, prefix) if target != 0 else 0
+            if factorization is not None and target == 0.0:
+                below -= factorization.inertia().index(n_constraints)
+            else:
+                below -= count_below(A, B, target, n_constraints, prefix)
             if below != end:
                 # missed copies of a (nearly) repeated eigenvalue: larger subspace
                 want = max(want, below)

@@ -42,3 +42,19 @@ def test_constrained_spectrum_without_spurious_values():
 
 def test_cluster_bounds():
     assert cluster_bounds(np.array([1, 1.0000001, 2, 3, 3]), 1e-6) == [(0, 2), (2, 3), (3, 5)]
+
+
+def test_pencil_positive_side_only():
+    # K0 phi = p B phi with B indefinite: eigenvalues of both signs; keep p > 0
+    rng = np.random.default_rng(5)
+    n = 30
+    A = _spd_with_spectrum(np.linspace(1, 3, n), 6)
+    B = rng.standard_normal((n, n))
+    B = B + B.T
+    L = np.linalg.cholesky(A)
+    ev = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, B).T))  # eig of L^-1 B L^-T
+    lam = np.sort(1.0 / ev[ev > 0])  # pencil eigenvalues A x = lam B x, positive side
+    res = eigenpairs(_dist_matrix(A), _dist_matrix(B), nev=3, hermitian_b=False,
+                     n_constraints=0, above_target=True)
+    assert np.all(res.values > 0)
+    assert np.allclose(res.values[:3], lam[:3], rtol=1e-8)
