@@ -7,7 +7,7 @@ same number of ranks.  Prints a table, writes ``benchmarks/results/buckle.json``
 
 Usage::
 
-    python benchmarks/buckle.py [--level 6] [--ranks 1 2] [--nev 40]
+    python benchmarks/buckle.py [--level 6] [--ranks 1 2] [--nev 40]   (README: --level 5)
 """
 
 from __future__ import annotations
