@@ -253,8 +253,19 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _no_colorama_reset() -> None:
+    """numba initialises colorama, whose exit hook writes a terminal reset code
+    to stdout on every rank; keep the output clean (nothing is coloured)."""
+    try:
+        import colorama.initialise
+    except ImportError:
+        return
+    colorama.initialise.atexit_done = True
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _no_colorama_reset()
     ours, petsc_args = split_petsc_args(argv, known_short={"-o", "-h", "-v"})
     parser = build_parser()
     args = parser.parse_args(ours)
