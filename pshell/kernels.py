@@ -158,30 +158,13 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
 
 
 @_jit
-def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
-                       P, Mc, S1, S2, SX, SC, T1, T2):
-    """Reduced Hessian ``Z`` (6, 6, 3, 3) of ``U + p V`` at one quadrature point.
+def _material_part(s, d, nrm, c, tmp, ac, Y, Z):
+    """Material (constitutive) part of the reduced Hessian; overwrites ``Z``.
 
-    The Hessian block of control points ``I, J`` is
-    ``sum_{s,t} B[s, I] B[t, J] Z[s, t]`` with ``B`` the six basis rows
-    (value, d/dv, d/dw, d2/dv2, d2/dw2, d2/dvdw), because every strain and
-    the volume depend on the control points only through ``x, a_1, a_2,
-    a_11, a_22, a_12``.  ``wv`` is ``p w_q / 3``.  ``Z[t, s] = Z[s, t]^T``.
+    ``Y[slot, strain, :]`` is the derivative of strain component ``r``
+    (e11, e22, e12, kappa_11, kappa_22, kappa_12) with respect to a slot vector.
     """
-    j = _strains(s, d, eps, kap, nrm, c, tmp)
     a1, a2 = s[1], s[2]
-    for a in range(3):
-        nm[a] = 0.0
-        mb[a] = 0.0
-        for b in range(3):
-            nm[a] += d[QD_CM + 3 * a + b] * eps[b]
-            mb[a] += d[QD_CB + 3 * a + b] * kap[b]
-    for k in range(3):
-        cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
-    sm = 0.0
-    for m in range(3):
-        sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1] + s[3 + m, 2] * nrm[2])
-    # Y[slot, strain, :]: derivative of strain r wrt the slot vector
     Y[:] = 0.0
     for k in range(3):
         Y[1, 0, k] = a1[k]
@@ -222,6 +205,33 @@ def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
             for a in range(3):
                 for b in range(3):
                     Z[3 + m, 3 + m2, a, b] = cb * nrm[a] * nrm[b]
+
+
+@_jit
+def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
+                       P, Mc, S1, S2, SX, SC, T1, T2):
+    """Reduced Hessian ``Z`` (6, 6, 3, 3) of ``U + p V`` at one quadrature point.
+
+    The Hessian block of control points ``I, J`` is
+    ``sum_{s,t} B[s, I] B[t, J] Z[s, t]`` with ``B`` the six basis rows
+    (value, d/dv, d/dw, d2/dv2, d2/dw2, d2/dvdw), because every strain and
+    the volume depend on the control points only through ``x, a_1, a_2,
+    a_11, a_22, a_12``.  ``wv`` is ``p w_q / 3``.  ``Z[t, s] = Z[s, t]^T``.
+    """
+    j = _strains(s, d, eps, kap, nrm, c, tmp)
+    a1, a2 = s[1], s[2]
+    for a in range(3):
+        nm[a] = 0.0
+        mb[a] = 0.0
+        for b in range(3):
+            nm[a] += d[QD_CM + 3 * a + b] * eps[b]
+            mb[a] += d[QD_CB + 3 * a + b] * kap[b]
+    for k in range(3):
+        cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+    sm = 0.0
+    for m in range(3):
+        sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1] + s[3 + m, 2] * nrm[2])
+    _material_part(s, d, nrm, c, tmp, ac, Y, Z)
     # P = I - n n^T;  Mc = -(n cm^T + cm n^T + (sm/j) P) / j
     for a in range(3):
         for b in range(3):
