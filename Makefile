@@ -41,6 +41,7 @@ bench: setup
 	$(MPIEXEC) $(PY) benchmarks/assembly.py
 
 lint: setup
+	$(PY) -m ruff --version >/dev/null 2>&1 || PIP_CONSTRAINT=$(VENV)/constraints.txt $(PY) -m pip install -q ruff
 	$(PY) -m ruff check .
 
 clean:
