@@ -41,6 +41,12 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     also bifurcate under internal pressure (negative eigenvalues of the
     pencil), which is not the collapse studied here.
     """
+    from .errors import InputError
+
+    free = problem.model.n_dofs - problem.n_constraints
+    if nev > free // 4:
+        raise InputError(f"nev = {nev} is too many modes for {problem.model.n_dofs} dofs: "
+                         f"at most {free // 4} (a quarter of the unconstrained dofs)")
     w0 = problem.create_vec()
     K0 = problem.create_matrix()
     problem.jacobian(w0, 0.0, K0)
@@ -68,5 +74,6 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
                                   above_target=True)
     fac.destroy()
     Jp.destroy()
+    Jm.destroy()
     return BucklingResult(pressures=np.asarray(res.values), modes=res.vectors, cut=res.cut,
                           prebuckling=u1)

@@ -119,6 +119,7 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     want = nev
     ncv_factor = 2
     res = None
+    verified = None  # (values, vectors, residuals) of the last verified cluster set
     for _round in range(max_extend + 1):
         extra = max(4, want // 4)
         # a generous subspace: Krylov methods find copies of (nearly) repeated
@@ -131,9 +132,12 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
             res.values = res.values[keep]
             res.vectors = [res.vectors[i] for i in keep]
             res.residuals = res.residuals[keep]
+        elif n_constraints is not None and len(res.values) and not (
+                np.all(res.values > target) or np.all(res.values < target)):
+            raise ValueError("the inertia check needs all wanted eigenvalues on one side "
+                             "of the target: use above_target=True")
         vals = res.values
         if len(vals) <= want:
-            res.cut = True
             want = want + extra
             ncv_factor *= 2
             continue
@@ -150,17 +154,25 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
                 below -= factorization.inertia().index(n_constraints)
             else:
                 below -= count_below(A, B, target, n_constraints, prefix)
-            if below != end:
+            if below > end:
                 # missed copies of a (nearly) repeated eigenvalue: larger subspace
                 want = max(want, below)
                 ncv_factor *= 2
                 continue
+            if below < end:
+                # more values than eigenvalues below sigma: some are spurious
+                res.values, res.vectors = vals[:below], res.vectors[:below]
+                res.residuals, res.cut = res.residuals[:below], True
+                return res
         res.values = vals[:end]
         res.vectors = res.vectors[:end]
         res.residuals = res.residuals[:end]
         res.cut = False
         return res
+    # rounds exhausted: never return unverified values when a check was asked for
     res.cut = True
+    if n_constraints is not None and verified is None:
+        res.values, res.vectors, res.residuals = res.values[:0], [], res.residuals[:0]
     return res
 
 
@@ -197,6 +209,5 @@ def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None) -> E
     eps.destroy()
     order = np.argsort(np.abs(np.asarray(vals) - target), kind="stable")
     vals = np.asarray(vals)[order]
-    # within the wanted set, report ascending values
     return EigenResult(values=vals, vectors=[vecs[i] for i in order],
                        residuals=np.asarray(resid)[order])

@@ -33,7 +33,8 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
     directions : (n, 3)
         Unit vectors of the sample points.
     weights : (n,)
-        Area weights (sum 4 pi on the unit sphere; any constant factor cancels).
+        Area weights; rescaled here to sum to 4 pi (the unit sphere), so the
+        surface's size does not matter.
     fields : (n, k)
         ``k`` scalar fields.
     l_max
@@ -51,6 +52,10 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
         Share of ``sum w f^2`` in the polar caps.
     """
     fields = np.asarray(fields, dtype=float).reshape(len(weights), -1)
+    total = float(np.sum(weights))
+    if comm is not None and comm.size > 1:
+        total = comm.allreduce(total, op=MPI.SUM)
+    weights = np.asarray(weights, dtype=float) * (4.0 * np.pi / total)
     k = fields.shape[1]
     coef = np.zeros((k, (l_max + 1) ** 2))
     polar = np.arccos(np.clip(directions[:, 2], -1.0, 1.0))

@@ -202,3 +202,11 @@ def test_buckle_cli_one_and_two_ranks(tmp_path):
     assert np.allclose(da.pressure, db.pressure, rtol=1e-8)
     assert (da.degree.values == db.degree.values).all()
     assert b.with_suffix(".vtu").exists()
+
+
+def test_buckle_too_many_modes_is_an_input_error(tmp_path):
+    out = tmp_path / "b.nc"
+    r = run(["buckle", "--level", "1", "--nev", "2000", "-o", str(out)])
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "too many modes" in lines[0], r.stderr
+    assert not out.exists()

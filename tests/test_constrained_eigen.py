@@ -31,7 +31,8 @@ def test_constrained_spectrum(cls):
     mu = model.reference_volume if cls is VolumeControl else 0.0  # unloaded either way
     prob.jacobian(w, mu, J)
     n = model.n_dofs
-    res = eigenpairs(J, _mass_like(prob, n), nev=6, n_constraints=prob.n_constraints)
+    res = eigenpairs(J, _mass_like(prob, n), nev=6, n_constraints=prob.n_constraints,
+                     above_target=True)
     A = J.convert("dense").getDenseArray().copy()
     K, C = A[:n, :n], A[n:, :n]
     N = sla.null_space(C)

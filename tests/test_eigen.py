@@ -18,7 +18,8 @@ def test_smallest_of_known_spectrum():
 
 def test_cluster_not_cut():
     eigs = np.r_[1.0, 2.0, 2.0 * (1 + 1e-9), 2.0 * (1 - 1e-9), 2.0, 5.0 + np.arange(30)]
-    res = eigenpairs(_dist_matrix(_spd_with_spectrum(eigs, 2)), nev=2, n_constraints=0)
+    res = eigenpairs(_dist_matrix(_spd_with_spectrum(eigs, 2)), nev=2, n_constraints=0,
+                     above_target=True)
     assert len(res) == 5 and not res.cut
     assert np.allclose(res.values, np.sort(eigs)[:5], rtol=1e-8)
 
@@ -32,7 +33,7 @@ def test_constrained_spectrum_without_spurious_values():
     B = np.diag(np.r_[np.ones(n), np.zeros(m)])
     N = np.linalg.svd(C)[2][m:].T
     ref = np.linalg.eigvalsh(N.T @ K @ N)
-    res = eigenpairs(_dist_matrix(A), _dist_matrix(B), nev=4, n_constraints=m)
+    res = eigenpairs(_dist_matrix(A), _dist_matrix(B), nev=4, n_constraints=m, above_target=True)
     assert np.allclose(res.values[:4], ref[:4], rtol=1e-8)
     for v in res.vectors:  # eigenvectors satisfy the constraints
         arr = v.getArray()
