@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 from mpi4py import MPI
-from scipy.special import sph_harm
 
 CAP_COS = np.cos(np.pi / 4)
 
@@ -58,22 +57,11 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
     weights = np.asarray(weights, dtype=float) * (4.0 * np.pi / total)
     k = fields.shape[1]
     coef = np.zeros((k, (l_max + 1) ** 2))
-    polar = np.arccos(np.clip(directions[:, 2], -1.0, 1.0))
-    azim = np.arctan2(directions[:, 1], directions[:, 0])
     for s in range(0, len(weights), chunk):
         sl = slice(s, s + chunk)
         wf = weights[sl, None] * fields[sl]
-        col = 0
-        for ell in range(l_max + 1):
-            for m in range(0, ell + 1):
-                y = sph_harm(m, ell, azim[sl], polar[sl])
-                if m == 0:
-                    coef[:, col] += y.real @ wf
-                    col += 1
-                else:
-                    coef[:, col] += np.sqrt(2.0) * (y.real @ wf)
-                    coef[:, col + 1] += np.sqrt(2.0) * (y.imag @ wf)
-                    col += 2
+        for col, y in _real_harmonics(directions[sl], l_max):
+            coef[:, col] += y @ wf
     norm2 = (weights[:, None] * fields**2).sum(axis=0)
     cap = np.abs(directions[:, 2]) > CAP_COS
     cap2 = (weights[cap, None] * fields[cap] ** 2).sum(axis=0)
@@ -87,6 +75,38 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
         spectrum[:, ell] = (coef[:, col:col + 2 * ell + 1] ** 2).sum(axis=1)
         col += 2 * ell + 1
     return spectrum, norm2, cap2 / np.maximum(norm2, 1e-300)
+
+
+def _real_harmonics(d: np.ndarray, l_max: int):
+    """Yield ``(column, Y)`` for the real orthonormal spherical harmonics.
+
+    Columns are ordered by degree, then ``m = 0, 1 (cos), 1 (sin), 2 (cos), ...``.
+    Normalised associated Legendre functions by the standard stable recurrence
+    ``P_lm = a_lm (x P_{l-1,m} - b_lm P_{l-2,m})``; the Condon-Shortley phase is
+    irrelevant here (only energies per degree are used).
+    """
+    x = np.clip(d[:, 2], -1.0, 1.0)
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - x * x))
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    start = [ell * ell for ell in range(l_max + 1)]  # first column of each degree
+    p_mm = np.full_like(x, np.sqrt(1.0 / (4.0 * np.pi)))
+    for m in range(l_max + 1):
+        if m > 0:
+            p_mm = p_mm * sin_t * np.sqrt((2.0 * m + 1.0) / (2.0 * m))
+        cos_m, sin_m = (np.cos(m * phi), np.sin(m * phi)) if m else (None, None)
+        p_prev, p_cur = None, p_mm
+        for ell in range(m, l_max + 1):
+            if ell == m + 1:
+                p_prev, p_cur = p_cur, np.sqrt(2.0 * m + 3.0) * x * p_cur
+            elif ell > m + 1:
+                a = np.sqrt((4.0 * ell * ell - 1.0) / (ell * ell - m * m))
+                b = np.sqrt(((ell - 1.0) ** 2 - m * m) / (4.0 * (ell - 1.0) ** 2 - 1.0))
+                p_prev, p_cur = p_cur, a * (x * p_cur - b * p_prev)
+            if m == 0:
+                yield start[ell], p_cur
+            else:
+                yield start[ell] + 2 * m - 1, np.sqrt(2.0) * p_cur * cos_m
+                yield start[ell] + 2 * m, np.sqrt(2.0) * p_cur * sin_m
 
 
 def classify(spectrum: np.ndarray, norm2: np.ndarray, cap_share: np.ndarray):
