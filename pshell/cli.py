@@ -87,6 +87,20 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=0)
 
 
+def _add_output_args(p: argparse.ArgumentParser, shape_of: str) -> None:
+    p.add_argument("-o", "--output", required=True, help="result Dataset (.nc)")
+    p.add_argument("--shape", default=None,
+                   help=f"ParaView file of {shape_of} (default: OUTPUT with .vtu)")
+
+
+def _output_paths(args) -> tuple[str, str]:
+    """The Dataset and shape paths, both checked before any work is done."""
+    _check_output(args.output, ".nc")
+    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
+    _check_output(shape, ".vtu")
+    return args.output, shape
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pshell", description="Buckling of thin elastic shells.")
     parser.add_argument("-v", "--verbose", action="store_true")
@@ -99,9 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     load.add_argument("--pressure-ratio", type=float, help="external pressure as p / p_ci")
     load.add_argument("--volume-fraction", type=float,
                       help="removed volume fraction dV/V0 = (V0 - V)/V0 (volume control)")
-    p.add_argument("-o", "--output", required=True, help="result Dataset (.nc)")
-    p.add_argument("--shape", default=None,
-                   help="ParaView file of the deformed shape (default: OUTPUT with .vtu)")
+    _add_output_args(p, "the deformed shape")
     p.set_defaults(func=cmd_solve)
     p = sub.add_parser("buckle", help="classical linear buckling under external pressure")
     _add_model_args(p)
@@ -109,9 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of modes (extended to whole clusters; default 40)")
     p.add_argument("--cluster-tol", type=float, default=1e-3,
                    help="relative spread of a cluster of nearly equal pressures (default 1e-3)")
-    p.add_argument("-o", "--output", required=True, help="result Dataset (.nc)")
-    p.add_argument("--shape", default=None,
-                   help="ParaView file of the modes (default: OUTPUT with .vtu)")
+    _add_output_args(p, "the modes")
     p.set_defaults(func=cmd_buckle)
     p = sub.add_parser("info", help="summarise a result file")
     p.add_argument("file")
@@ -159,9 +169,7 @@ def cmd_solve(args) -> int:
 
     from .static import LoadOptions, run_static
 
-    _check_output(args.output, ".nc")
-    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
-    _check_output(shape, ".vtu")
+    output, shape = _output_paths(args)
     rule = args.poisson_rule or ("volume" if args.volume_fraction is not None else "pressure")
     shell, mesh, imp = _model_options(args, rule)
     pressure = args.pressure
@@ -172,7 +180,7 @@ def cmd_solve(args) -> int:
     if ds is not None:
         from .io import write_results
 
-        write_results(ds, args.output, shape_data, shape)
+        write_results(ds, output, shape_data, shape)
         _say(format_solve(ds))
     return 0
 
@@ -193,9 +201,7 @@ def cmd_buckle(args) -> int:
 
     from .buckle_job import format_buckle, run_buckle
 
-    _check_output(args.output, ".nc")
-    shape = args.shape or os.path.splitext(args.output)[0] + ".vtu"
-    _check_output(shape, ".vtu")
+    output, shape = _output_paths(args)
     if not 1 <= args.nev <= 2000:
         raise InputError(f"--nev must be in 1..2000, got {args.nev}")
     if not 0 <= args.cluster_tol < 0.1:
@@ -206,7 +212,7 @@ def cmd_buckle(args) -> int:
     if ds is not None:
         from .io import write_results
 
-        write_results(ds, args.output, shape_data, shape)
+        write_results(ds, output, shape_data, shape)
         _say(format_buckle(ds))
     return 0
 

@@ -81,6 +81,20 @@ def _strains(s, qd, eps, kap, nrm, c, tmp):
 
 
 @_jit
+def _resultants(qd, eps, kap, c, nm, mb, cm):
+    """Weighted stress resultants ``nm = Cm eps``, ``mb = Cb kap`` and
+    ``cm = sum_k mb_k c_k`` at one quadrature point."""
+    for a in range(3):
+        nm[a] = 0.0
+        mb[a] = 0.0
+        for b in range(3):
+            nm[a] += qd[QD_CM + 3 * a + b] * eps[b]
+            mb[a] += qd[QD_CB + 3 * a + b] * kap[b]
+    for k in range(3):
+        cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+
+
+@_jit
 def _energy_terms(qd, eps, kap):
     um = 0.0
     ub = 0.0
@@ -129,14 +143,7 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
             um, ub = _energy_terms(d, eps, kap)
             um_tot += um
             ub_tot += ub
-            for a in range(3):
-                nm[a] = 0.0
-                mb[a] = 0.0
-                for b in range(3):
-                    nm[a] += d[QD_CM + 3 * a + b] * eps[b]
-                    mb[a] += d[QD_CB + 3 * a + b] * kap[b]
-            for k in range(3):
-                cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+            _resultants(d, eps, kap, c, nm, mb, cm)
             _cross(s[2], cm, t1)
             _cross(cm, s[1], t2)
             for k in range(3):
@@ -220,14 +227,7 @@ def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
     """
     j = _strains(s, d, eps, kap, nrm, c, tmp)
     a1, a2 = s[1], s[2]
-    for a in range(3):
-        nm[a] = 0.0
-        mb[a] = 0.0
-        for b in range(3):
-            nm[a] += d[QD_CM + 3 * a + b] * eps[b]
-            mb[a] += d[QD_CB + 3 * a + b] * kap[b]
-    for k in range(3):
-        cm[k] = mb[0] * c[0, k] + mb[1] * c[1, k] + mb[2] * c[2, k]
+    _resultants(d, eps, kap, c, nm, mb, cm)
     sm = 0.0
     for m in range(3):
         sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1] + s[3 + m, 2] * nrm[2])
