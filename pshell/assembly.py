@@ -119,8 +119,6 @@ class ShellAssembler:
         self._xloc = PETSc.Vec().createSeq(3 * nl, comm=PETSc.COMM_SELF)
         self.scatter = PETSc.Scatter().create(vec, is_from, self._xloc, None)
         vec.destroy()
-        self._owned_local_dofs = np.nonzero(np.repeat(local.owned_vertices, 3))[0]
-        self._owned_global_dofs = self.l2g[self._owned_local_dofs]
 
     # ------------------------------------------------------------------ layout
     def create_vec(self) -> PETSc.Vec:
@@ -131,9 +129,6 @@ class ShellAssembler:
     def owned_displacement_slice(self) -> slice:
         """Slice of the owned part of a global Vec holding displacements."""
         return slice(0, 3 * (self.v_end - self.v_start))
-
-    def extra_index(self, k: int) -> int:
-        return self.n_disp + k
 
     def local_displacement(self, w: PETSc.Vec) -> np.ndarray:
         """Displacements of all local (owned and ghost) vertices, (nv, 3)."""

@@ -35,12 +35,6 @@ def atomic_path(path: str):
         raise
 
 
-def write_dataset(ds, path: str) -> None:
-    """Write an xarray Dataset to netCDF4 atomically."""
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
-
-
 def provenance() -> dict[str, str]:
     """Package and library versions and the command line."""
     from petsc4py import PETSc

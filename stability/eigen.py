@@ -119,7 +119,6 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     want = nev
     ncv_factor = 2
     res = None
-    verified = None  # (values, vectors, residuals) of the last verified cluster set
     for _round in range(max_extend + 1):
         extra = max(4, want // 4)
         # a generous subspace: Krylov methods find copies of (nearly) repeated
@@ -171,7 +170,7 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
         return res
     # rounds exhausted: never return unverified values when a check was asked for
     res.cut = True
-    if n_constraints is not None and verified is None:
+    if n_constraints is not None:
         res.values, res.vectors, res.residuals = res.values[:0], [], res.residuals[:0]
     return res
 
