@@ -9,6 +9,7 @@ builds the patches and the reference quadrature data of its owned cells.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass
@@ -49,6 +50,13 @@ class ShellModel:
     @property
     def n_dofs(self) -> int:
         return 3 * self.local.n_vertices_global
+
+    @functools.cached_property
+    def limit_rows(self):
+        """Rows of the local limit-position operator for the owned vertices
+        (complete there: an owned vertex has its whole one-ring locally)."""
+        L = limit_matrix(self.local.tris, self.local.points.shape[0])
+        return L[np.nonzero(self.local.owned_vertices)[0]]
 
 
 def _global_mesh(opts: MeshOptions) -> tuple[meshmod.SurfaceMesh, Spheroid]:
@@ -136,10 +144,9 @@ def radial_displacement(model: ShellModel, u_local: np.ndarray) -> dict[str, flo
     Xq = geo0[:, :, 0]
     dA = np.linalg.norm(np.cross(geo0[:, :, 1], geo0[:, :, 2]), axis=-1) * t.weights
     wq = np.einsum("eqk,eqk->eq", du, Xq) / np.linalg.norm(Xq, axis=-1)
-    L = limit_matrix(model.local.tris, X.shape[0])
-    own = np.nonzero(model.local.owned_vertices)[0]
-    Xl = L[own] @ X
-    wl = np.einsum("ik,ik->i", L[own] @ u_local, Xl) / np.linalg.norm(Xl, axis=1)
+    L = model.limit_rows
+    Xl = L @ X
+    wl = np.einsum("ik,ik->i", L @ u_local, Xl) / np.linalg.norm(Xl, axis=1)
     mpi = model.comm.tompi4py()
     s = np.array([(wq * dA).sum(), dA.sum()])
     s = mpi.allreduce(s)
@@ -160,9 +167,8 @@ def limit_points(model: ShellModel, u_local: np.ndarray) -> np.ndarray | None:
     from .distributed import gather_natural
 
     X = model.local.points
-    L = limit_matrix(model.local.tris, X.shape[0])
     own = model.local.owned_vertices
     vals = np.zeros((X.shape[0], 2, 3))
-    vals[own, 0] = L[np.nonzero(own)[0]] @ X
-    vals[own, 1] = L[np.nonzero(own)[0]] @ u_local
+    vals[own, 0] = model.limit_rows @ X
+    vals[own, 1] = model.limit_rows @ u_local
     return gather_natural(model.local, vals)
