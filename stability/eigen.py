@@ -175,7 +175,27 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
     return res
 
 
-def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None) -> EigenResult:
+def nearest_eigenvalues(A: PETSc.Mat, B: PETSc.Mat | None, nev: int,
+                        factorization=None, tol: float | None = None,
+                        prefix: str = "stab_") -> EigenResult:
+    """The ``nev`` eigenpairs of the symmetric pencil ``A x = lam B x`` nearest 0.
+
+    A plain shift-and-invert Krylov-Schur solve around 0 (``B`` positive
+    semi-definite, zero on constraint rows), without cluster extension or
+    inertia check: the cheap signed test function of continuation, whose
+    bracketing decisions rest on the inertia instead.  ``factorization`` (of
+    ``A``) is reused; ``tol`` overrides the EPS tolerance.
+    """
+    _apply_defaults(prefix)
+    res = _solve(A, B, nev, max(2 * nev + 8, 16), 0.0, True, prefix, factorization, tol)
+    keep = min(nev, len(res.values))
+    res.values, res.vectors = res.values[:keep], res.vectors[:keep]
+    res.residuals = res.residuals[:keep]
+    return res
+
+
+def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None,
+           tol=None) -> EigenResult:
     eps = SLEPc.EPS().create(comm=A.getComm())
     eps.setOptionsPrefix(prefix)
     eps.setOperators(A, B)
@@ -196,6 +216,8 @@ def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None) -> E
         st.setMatMode(SLEPc.ST.MatMode.INPLACE)
         st.setKSP(factorization.ksp)
     eps.setFromOptions()
+    if tol is not None:
+        eps.setTolerances(tol=tol)
     eps.solve()
     n = eps.getConverged()
     vals, vecs, resid = [], [], []

@@ -71,6 +71,16 @@ class Factorization:
         pc = self.ksp.getPC()
         self.factor = pc.getFactorMatrix()
 
+    def refactor(self, A: PETSc.Mat) -> None:
+        """Factorise new values of ``A``.
+
+        With the same nonzero pattern PETSc keeps the MUMPS analysis (ordering
+        and symbolic factorisation) and redoes only the numerical one.
+        """
+        self.ksp.setOperators(A)
+        self.ksp.setUp()
+        self.factor = self.ksp.getPC().getFactorMatrix()
+
     def inertia(self) -> Inertia:
         neg, zero, pos = self.factor.getInertia()
         return Inertia(int(neg), int(zero), int(pos))

@@ -1,0 +1,317 @@
+"""Keller's pseudo-arc-length continuation of ``F(w; mu) = 0``.
+
+From a converged point ``z_k = (w_k, mu_k)`` with unit tangent ``t_k`` (in the
+weighted norm of the problem) a step of length ``ds`` predicts
+``z_k + ds t_k`` (or along the secant) and corrects it by Newton's method on
+
+.. math::
+
+    F(w; \\mu) = 0, \\qquad
+    \\langle t_{w,k}, w - w_k \\rangle_W + t_{\\mu,k} (\\mu - \\mu_k) / \\mu_s^2 = ds,
+
+each iteration solving the bordered system by block elimination with one
+symmetric factorisation of ``J`` (:mod:`continuation.bordered`).  At the
+converged point ``J`` is factorised once more: its inertia gives the
+stability index and the bordered system ``[[J, F_mu], [t_k^T W, t_mu,k /
+mu_s^2]] (t, t_mu) = (0, 1)`` the new tangent, oriented along ``t_k`` by
+construction (its inner product with ``t_k`` is positive), so a fold is a sign
+change of ``t_mu``.  The step size follows the Newton count (target
+``newton_target_it``), is halved on failure or when the tangent turns too
+much, and is bounded by ``[ds_min, ds_max]``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+from petsc4py import PETSc
+
+from stability.eigen import nearest_eigenvalues
+
+from .bordered import BorderedSolver
+from .branch import Branch, Point
+from .events import detect_events
+from .options import ContinuationOptions
+
+log = logging.getLogger(__name__)
+
+DIVERGENCE = 1e3
+
+
+class Continuation:
+    """Pseudo-arc-length continuation of a problem (see :mod:`continuation.protocol`).
+
+    Parameters
+    ----------
+    problem
+        Object with the problem protocol.
+    options
+        Step control, stop criteria and event detection.
+    prefix
+        PETSc options prefix of the factorisations (``cont_``).
+    eig_prefix
+        Prefix of the SLEPc solves for eigenvalues (``stab_``).
+    force_full_bordered
+        Solve every bordered system with the full matrix (tests).
+    """
+
+    def __init__(self, problem, options: ContinuationOptions | None = None,
+                 prefix: str = "cont_", eig_prefix: str = "stab_",
+                 force_full_bordered: bool = False):
+        self.problem = problem
+        self.opts = options or ContinuationOptions()
+        self.solver = BorderedSolver(prefix, force_full=force_full_bordered)
+        self.eig_prefix = eig_prefix
+        self.J = problem.create_matrix()
+        self.F = problem.create_vec()
+        self.Fmu = problem.create_vec()
+        self.W = problem.create_vec()
+        problem.weights(self.W)
+        self._tmp = problem.create_vec()
+        self.ms = float(problem.mu_scale)
+        self.B = problem.stability_b()
+        self.n_newton = 0
+        self.n_eigensolves = 0
+        self.factored: Point | None = None  # the point whose J is factorised now
+
+    # weighted geometry ---------------------------------------------------
+    def wdot(self, a: PETSc.Vec, b: PETSc.Vec) -> float:
+        self._tmp.pointwiseMult(self.W, a)
+        return self._tmp.dot(b)
+
+    def norm(self, dw: PETSc.Vec, dmu: float) -> float:
+        return math.sqrt(max(self.wdot(dw, dw), 0.0) + (dmu / self.ms) ** 2)
+
+    def _row(self, tw: PETSc.Vec, tmu: float) -> tuple[PETSc.Vec, float]:
+        """``(W t_w, t_mu / mu_s^2)``: the arc-length row for tangent ``t``."""
+        c = tw.duplicate()
+        c.pointwiseMult(self.W, tw)
+        return c, tmu / self.ms**2
+
+    def cosine(self, a: Point, b: Point) -> float:
+        """Weighted cosine of the angle between the tangents at two points."""
+        return self.wdot(a.tw, b.tw) + a.tmu * b.tmu / self.ms**2
+
+    # Newton corrector ------------------------------------------------------
+    def correct(self, w: PETSc.Vec, mu: float, c: PETSc.Vec, d: float,
+                g0: float) -> tuple[bool, int, float]:
+        """Newton on ``F = 0, c.w + d mu = g0`` from ``(w, mu)``; ``w`` in place.
+
+        Returns ``(converged, iterations, mu)``.
+        """
+        o = self.opts
+        prob = self.problem
+        for it in range(1, o.newton_max_it + 1):
+            prob.residual(w, mu, self.F)
+            if not np.isfinite(self.F.norm()):
+                return False, it, mu
+            prob.jacobian(w, mu, self.J)
+            prob.dF_dmu(w, mu, self.Fmu)
+            self.factored = None
+            try:
+                self.solver.factor(self.J)
+            except PETSc.Error:
+                return False, it, mu
+            self.n_newton += 1
+            g = c.dot(w) + d * mu - g0
+            self.F.scale(-1.0)
+            dw, dmu = self.solver.solve(self.Fmu, c, d, self.F, -g)
+            w.axpy(1.0, dw)
+            mu += dmu
+            nrm = self.norm(dw, dmu)
+            dw.destroy()
+            log.debug("Newton %d: |dz| = %.3e", it, nrm)
+            if not np.isfinite(nrm) or nrm > DIVERGENCE * max(o.ds_max, 1.0):
+                return False, it, mu
+            if nrm <= o.newton_stol:
+                return True, it, mu
+        return False, o.newton_max_it, mu
+
+    def finish(self, w: PETSc.Vec, mu: float, prev_tw: PETSc.Vec, prev_tmu: float,
+               arclength: float, ds: float, its: int, tangent=None) -> Point:
+        """Factorise ``J`` at a converged point: inertia, tangent, diagnostics."""
+        prob = self.problem
+        prob.jacobian(w, mu, self.J)
+        prob.dF_dmu(w, mu, self.Fmu)
+        self.solver.factor(self.J)
+        n_neg = self.solver.inertia().index(prob.n_constraints)
+        if tangent is None:
+            c, d = self._row(prev_tw, prev_tmu)
+            zero = w.duplicate()
+            zero.set(0.0)
+            tw, tmu = self.solver.solve(self.Fmu, c, d, zero, 1.0)
+            zero.destroy()
+            c.destroy()
+            nrm = self.norm(tw, tmu)
+            tw.scale(1.0 / nrm)
+            tmu /= nrm
+        else:
+            tw, tmu = tangent[0].copy(), float(tangent[1])
+        eig = np.zeros(0)
+        if self.opts.n_eigenvalues:
+            eig = np.sort(self.eigenvalues(self.opts.n_eigenvalues).values)
+        prob.residual(w, mu, self.F)
+        pt = Point(w=w, mu=float(mu), tw=tw, tmu=float(tmu), arclength=float(arclength),
+                   step_size=float(ds), newton_its=int(its), n_negative=int(n_neg),
+                   residual_norm=float(self.F.norm()), observed=prob.observe(w, mu),
+                   eigenvalues=eig)
+        self.factored = pt
+        return pt
+
+    def eigenvalues(self, nev: int, tol: float | None = None):
+        """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point."""
+        self.n_eigensolves += 1
+        return nearest_eigenvalues(self.J, self.B, nev, factorization=self.solver.fac,
+                                   tol=tol, prefix=self.eig_prefix)
+
+    def point_at(self, a: Point, sigma: float, direction=None) -> Point | None:
+        """The corrected point at arc length ``sigma`` from ``a`` (None: no convergence).
+
+        The predictor and the arc-length row follow ``direction = (tw, tmu)``
+        (default: the tangent at ``a``).
+        """
+        tw, tmu = direction if direction is not None else (a.tw, a.tmu)
+        w = a.w.copy()
+        w.axpy(sigma, tw)
+        mu = a.mu + sigma * tmu
+        c, d = self._row(tw, tmu)
+        g0 = c.dot(a.w) + d * a.mu + sigma
+        w_pred, mu_pred = w.copy(), mu
+        ok, its, mu = self.correct(w, mu, c, d, g0)
+        c.destroy()
+        if ok:
+            w_pred.axpy(-1.0, w)
+            jump = self.norm(w_pred, mu - mu_pred)
+            if jump > self.opts.max_correction * abs(sigma):
+                log.info("step %.3e: corrector moved %.3e from the predictor", sigma, jump)
+                ok = False
+        w_pred.destroy()
+        if not ok:
+            w.destroy()
+            return None
+        return self.finish(w, mu, tw, tmu, a.arclength + sigma, sigma, its)
+
+    # the path --------------------------------------------------------------
+    def start(self, w0: PETSc.Vec, mu0: float) -> Point | None:
+        """Converge ``F(w; mu0) = 0`` at fixed ``mu0`` from ``w0``."""
+        w = w0.copy()
+        c = w.duplicate()
+        c.set(0.0)
+        ok, its, mu = self.correct(w, mu0, c, 1.0, mu0)
+        if not ok:
+            c.destroy()
+            w.destroy()
+            return None
+        pt = self.finish(w, mu0, c, self.opts.direction * self.ms**2, 0.0, 0.0, its)
+        c.destroy()
+        return pt
+
+    def run(self, w0: PETSc.Vec, mu0: float, tangent=None, callback=None) -> Branch:
+        """Trace the branch through ``(w0, mu0)``.
+
+        Without ``tangent`` the first point is converged at fixed ``mu0`` and
+        the path leaves it with the parameter moving in ``options.direction``;
+        with ``tangent = (tw, tmu)`` (a unit vector in the weighted norm),
+        ``(w0, mu0)`` must already be a solution and the path leaves it along
+        ``tangent`` (branch switching).  ``callback(point, branch)`` is called
+        collectively after every accepted point.
+        """
+        o = self.opts
+        t0 = time.perf_counter()
+        branch = Branch(parameter_name=getattr(self.problem, "parameter_name", "mu"))
+        if tangent is None:
+            point = self.start(w0, mu0)
+            if point is None:
+                branch.stop_reason = "start_failed"
+                return self._close(branch, t0)
+        else:
+            point = self.finish(w0.copy(), mu0, None, 0.0, 0.0, 0.0, 0, tangent=tangent)
+        branch.points.append(point)
+        if callback:
+            callback(point, branch)
+        prev = None
+        ds = o.ds
+        steps = 0
+        while True:
+            if steps >= o.max_steps:
+                branch.stop_reason = "max_steps"
+                break
+            new, ds = self._step(point, prev, ds)
+            if new is None:
+                branch.stop_reason = "step_size"
+                break
+            steps += 1
+            if o.detect_events and not (steps == 1 and tangent is not None):
+                for ev in detect_events(self, point, new, branch):
+                    ev.step = len(branch.points)
+                    branch.points.append(ev.point)
+                    branch.events.append(ev)
+            branch.points.append(new)
+            if callback:
+                callback(new, branch)
+            if prev is not None and not prev.is_event:
+                prev.release()
+            prev, point = point, new
+            reason = self._stop_reason(prev, point, branch)
+            if reason:
+                branch.stop_reason = reason
+                break
+            ds = min(o.ds_max, max(o.ds_min, ds * float(np.clip(
+                o.newton_target_it / max(point.newton_its, 1), 0.5, 2.0))))
+        return self._close(branch, t0)
+
+    def _step(self, point: Point, prev: Point | None, ds: float):
+        """One accepted step from ``point`` (halving on failure); ``(new, ds)``."""
+        o = self.opts
+        while ds >= o.ds_min:
+            direction = None
+            if o.predictor == "secant" and prev is not None:
+                sw = point.w.copy()
+                sw.axpy(-1.0, prev.w)
+                smu = point.mu - prev.mu
+                nrm = self.norm(sw, smu)
+                sw.scale(1.0 / nrm)
+                direction = (sw, smu / nrm)
+            new = self.point_at(point, ds, direction)
+            if direction is not None:
+                direction[0].destroy()
+            if new is not None:
+                cos = self.cosine(point, new)
+                if cos >= o.min_cos or ds / 2 < o.ds_min:
+                    return new, ds
+                log.info("step %.3e rejected: tangent turned (cos %.3f)", ds, cos)
+                new.release()
+            else:
+                log.info("step %.3e: corrector failed, halving", ds)
+            ds /= 2
+        return None, ds
+
+    def _stop_reason(self, prev: Point, point: Point, branch: Branch) -> str:
+        o = self.opts
+        if not o.mu_min <= point.mu <= o.mu_max:
+            return "parameter_bound"
+        if o.max_events and len(branch.events) >= o.max_events:
+            return "max_events"
+        if o.target_name:
+            a = prev.observed.get(o.target_name, np.nan)
+            b = point.observed.get(o.target_name, np.nan)
+            if (a - o.target_value) * (b - o.target_value) <= 0:
+                return "target"
+        return ""
+
+    def _close(self, branch: Branch, t0: float) -> Branch:
+        branch.stats = {"factorizations": self.solver.n_factorizations,
+                        "newton_iterations": self.n_newton,
+                        "bordered_fallbacks": self.solver.n_fallbacks,
+                        "eigensolves": self.n_eigensolves,
+                        "wall_time_s": time.perf_counter() - t0}
+        log.info("continuation stopped: %s", branch.stop_message)
+        return branch
+
+    def destroy(self) -> None:
+        self.solver.destroy()
+        for obj in (self.J, self.F, self.Fmu, self.W, self._tmp):
+            obj.destroy()

@@ -1,0 +1,188 @@
+"""Detection and location of folds and branch points between two points.
+
+Between consecutive points ``a`` and ``b`` of a branch:
+
+* a **fold** (limit point of the parameter) is a sign change of the
+  parameter component ``t_mu`` of the consistently oriented tangent;
+* a **branch point** is a change of the stability index ``n_negative``
+  (eigenvalues of the constrained tangent crossing zero) without a fold.
+
+Both are located on the arc from ``a`` (points ``a + sigma t_a``, corrected)
+by a safeguarded regula falsi (Illinois) in ``sigma``: the bracket is kept by
+an exact indicator -- the sign of ``t_mu`` for folds, the inertia count for
+branch points -- while the secant steps use a smooth test function --
+``t_mu`` itself, or the eigenvalue of ``J x = lam B x`` nearest 0.  It stops
+when the parameter varies by less than ``locate_tol * max(|mu|, mu_scale)``
+across the bracket (first-order bound ``width * max|t_mu|``).
+
+Eigenvalues of a nearly degenerate cluster cross zero close together.
+Crossings within ``cluster_tol * max(|mu|, mu_scale)`` of the first form one
+event whose multiplicity is the jump of ``n_negative`` over that window;
+further crossings between the window and ``b`` are located as further
+events.  Each located event carries the eigenpairs nearest 0 (multiplicity
+plus ``n_event_modes``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from .branch import Branch, Event, Point
+
+log = logging.getLogger(__name__)
+
+
+def detect_events(cont, a: Point, b: Point, branch: Branch) -> list[Event]:
+    """Located events between the consecutive points ``a`` and ``b``."""
+    if a.tmu * b.tmu < 0:
+        point, located = _locate(cont, a, b, "fold")
+        ev = Event(kind="fold", step=-1, mu=point.mu,
+                   multiplicity=max(abs(b.n_negative - a.n_negative), 1),
+                   n_negative_before=a.n_negative, n_negative_after=b.n_negative,
+                   point=point, eigenvalues=np.zeros(0), located=located)
+        _attach_modes(cont, ev)
+        return [ev]
+    events = []
+    start = a
+    while start.n_negative != b.n_negative:
+        ev, window = _locate_branch_point(cont, start, b)
+        events.append(ev)
+        if start is not a:
+            start.release()
+        if window is None:
+            break
+        start = window
+    return events
+
+
+def _scale(cont, mu: float) -> float:
+    return max(abs(mu), cont.ms)
+
+
+def _nearest_eig(cont, p: Point) -> float:
+    """Eigenvalue nearest 0 at ``p`` (refactorising ``J`` there if needed)."""
+    if len(p.eigenvalues):
+        return float(p.eigenvalues[np.argmin(np.abs(p.eigenvalues))])
+    if cont.factored is not p:
+        cont.problem.jacobian(p.w, p.mu, cont.J)
+        cont.solver.factor(cont.J)
+        cont.factored = p
+    vals = cont.eigenvalues(1).values
+    return float(vals[0]) if len(vals) else math.nan
+
+
+def _locate(cont, a: Point, b: Point, kind: str) -> tuple[Point, bool]:
+    """The point nearest the first zero of the test function of ``kind``
+    between ``a`` and ``b`` (a new Point), and whether it met the tolerance."""
+    o = cont.opts
+    n_a = a.n_negative
+    if kind == "fold":
+        def test(p):
+            return p.tmu
+
+        def after(p):
+            return p.tmu * a.tmu < 0
+    else:
+        def test(p):
+            return _nearest_eig(cont, p)
+
+        def after(p):
+            return p.n_negative != n_a
+    lo, hi = 0.0, b.arclength - a.arclength
+    p_lo, p_hi = a, b
+    t_hi = test(b)
+    t_lo = test(a)
+    f_lo, f_hi = t_lo, t_hi
+    if not (np.isfinite(f_lo) and np.isfinite(f_hi)) or f_lo * f_hi > 0:
+        f_lo, f_hi = -1.0, 1.0  # no usable secant: plain bisection
+    side = 0
+    located = False
+    tried: list[Point] = []
+    for _ in range(o.locate_max_it):
+        if (hi - lo) * max(abs(p_lo.tmu), abs(p_hi.tmu)) <= o.locate_tol * _scale(cont, p_hi.mu):
+            located = True
+            break
+        width = hi - lo
+        s = lo + width * f_lo / (f_lo - f_hi) if f_lo != f_hi else lo + width / 2
+        if not lo + 0.01 * width < s < hi - 0.01 * width:
+            s = lo + width / 2
+        q = cont.point_at(a, s)
+        if q is None:
+            s = lo + width / 2
+            q = cont.point_at(a, s)
+            if q is None:
+                break
+        tried.append(q)
+        fq = test(q)
+        if after(q):
+            hi, p_hi, f_hi, t_hi = s, q, fq, fq
+            if side == 1:
+                f_lo /= 2
+            side = 1
+        else:
+            lo, p_lo, f_lo, t_lo = s, q, fq, fq
+            if side == -1:
+                f_hi /= 2
+            side = -1
+    if not located:
+        log.warning("%s between mu = %.6e and %.6e not located to tolerance", kind, a.mu, b.mu)
+    candidates = [(abs(t), p) for t, p in ((t_lo, p_lo), (t_hi, p_hi))
+                  if p is not a and p is not b]
+    best = min(candidates, key=lambda c: c[0])[1] if candidates else _copy_point(p_hi)
+    for q in tried:
+        if q is not best:
+            q.release()
+    best.is_event = True
+    return best, located
+
+
+def _locate_branch_point(cont, a: Point, b: Point) -> tuple[Event, Point | None]:
+    """Locate the first crossing after ``a``; count the cluster in its window.
+
+    Returns the event and the window's end point when further crossings lie
+    between it and ``b`` (else None).
+    """
+    o = cont.opts
+    p, located = _locate(cont, a, b, "branch_point")
+    sigma_p = p.arclength - a.arclength
+    sigma_b = b.arclength - a.arclength
+    dsig = o.cluster_tol * _scale(cont, p.mu) / max(abs(p.tmu), 1e-300)
+    window = None
+    n_end = b.n_negative
+    if sigma_p + dsig < sigma_b:
+        window = cont.point_at(a, sigma_p + dsig)
+        if window is not None:
+            n_end = window.n_negative
+    ev = Event(kind="branch_point", step=-1, mu=p.mu,
+               multiplicity=abs(n_end - a.n_negative), n_negative_before=a.n_negative,
+               n_negative_after=n_end, point=p, eigenvalues=np.zeros(0), located=located)
+    if window is not None and window.n_negative == b.n_negative:
+        window.release()
+        window = None
+    _attach_modes(cont, ev)
+    return ev, window
+
+
+def _copy_point(p: Point) -> Point:
+    return Point(w=p.w.copy(), mu=p.mu, tw=p.tw.copy(), tmu=p.tmu, arclength=p.arclength,
+                 step_size=p.step_size, newton_its=p.newton_its, n_negative=p.n_negative,
+                 residual_norm=p.residual_norm, observed=dict(p.observed),
+                 eigenvalues=p.eigenvalues.copy())
+
+
+def _attach_modes(cont, ev: Event) -> None:
+    """Eigenpairs of the tangent nearest 0 at the event point."""
+    p = ev.point
+    if cont.factored is not p:
+        cont.problem.jacobian(p.w, p.mu, cont.J)
+        cont.solver.factor(cont.J)
+        cont.factored = p
+    res = cont.eigenvalues(max(ev.multiplicity, 1) + cont.opts.n_event_modes)
+    order = np.argsort(np.abs(res.values), kind="stable")
+    ev.eigenvalues = np.asarray(res.values)[order]
+    ev.modes = [res.vectors[i] for i in order]
+    log.info("%s at mu = %.8e (multiplicity %d), eigenvalues nearest 0: %s", ev.kind, ev.mu,
+             ev.multiplicity, np.array2string(ev.eigenvalues[:4], precision=3))
