@@ -16,7 +16,7 @@ stability index and the bordered system ``[[J, F_mu], [t_k^T W, t_mu,k /
 mu_s^2]] (t, t_mu) = (0, 1)`` the new tangent, oriented along ``t_k`` by
 construction (its inner product with ``t_k`` is positive), so a fold is a sign
 change of ``t_mu``.  The step size follows the Newton count (target
-``newton_target_it``), is halved on failure or when the tangent turns too
+``newton_target_it``: ``ds <- ds clip((target / its)^2, 1/2, 2)``), is halved on failure or when the tangent turns too
 much, and is bounded by ``[ds_min, ds_max]``.
 """
 
@@ -97,24 +97,30 @@ class Continuation:
 
     # Newton corrector ------------------------------------------------------
     def correct(self, w: PETSc.Vec, mu: float, c: PETSc.Vec, d: float,
-                g0: float) -> tuple[bool, int, float]:
+                g0: float, reuse: bool = False) -> tuple[bool, int, float]:
         """Newton on ``F = 0, c.w + d mu = g0`` from ``(w, mu)``; ``w`` in place.
 
+        With ``reuse`` the first iteration keeps the factorisation in hand
+        (that of the point the step starts from: a chord step, which saves one
+        factorisation per step).  Fails early when a correction is larger than
+        the one before (from the third iteration on: Newton is not converging).
         Returns ``(converged, iterations, mu)``.
         """
         o = self.opts
         prob = self.problem
+        prev = math.inf
         for it in range(1, o.newton_max_it + 1):
             prob.residual(w, mu, self.F)
             if not np.isfinite(self.F.norm()):
                 return False, it, mu
-            prob.jacobian(w, mu, self.J)
             prob.dF_dmu(w, mu, self.Fmu)
-            self.factored = None
-            try:
-                self.solver.factor(self.J)
-            except PETSc.Error:
-                return False, it, mu
+            if not (reuse and it == 1):
+                prob.jacobian(w, mu, self.J)
+                self.factored = None
+                try:
+                    self.solver.factor(self.J)
+                except PETSc.Error:
+                    return False, it, mu
             self.n_newton += 1
             g = c.dot(w) + d * mu - g0
             self.F.scale(-1.0)
@@ -124,10 +130,12 @@ class Continuation:
             nrm = self.norm(dw, dmu)
             dw.destroy()
             log.debug("Newton %d: |dz| = %.3e", it, nrm)
-            if not np.isfinite(nrm) or nrm > DIVERGENCE * max(o.ds_max, 1.0):
+            if not np.isfinite(nrm) or nrm > DIVERGENCE * max(o.ds_max, 1.0) or (
+                    it >= 3 and nrm > prev):
                 return False, it, mu
             if nrm <= o.newton_stol:
                 return True, it, mu
+            prev = nrm
         return False, o.newton_max_it, mu
 
     def finish(self, w: PETSc.Vec, mu: float, prev_tw: PETSc.Vec, prev_tmu: float,
@@ -158,14 +166,16 @@ class Continuation:
                    step_size=float(ds), newton_its=int(its), n_negative=int(n_neg),
                    residual_norm=float(self.F.norm()), observed=prob.observe(w, mu),
                    eigenvalues=eig)
-        self.factored = pt
+        self.factored = pt if not self.opts.n_eigenvalues else None
         return pt
 
     def eigenvalues(self, nev: int, tol: float | None = None):
         """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point."""
         self.n_eigensolves += 1
-        return nearest_eigenvalues(self.J, self.B, nev, factorization=self.solver.fac,
-                                   tol=tol, prefix=self.eig_prefix)
+        res = nearest_eigenvalues(self.J, self.B, nev, factorization=self.solver.fac,
+                                  tol=tol, prefix=self.eig_prefix)
+        self.factored = None  # SLEPc resets the solver it borrowed
+        return res
 
     def point_at(self, a: Point, sigma: float, direction=None) -> Point | None:
         """The corrected point at arc length ``sigma`` from ``a`` (None: no convergence).
@@ -180,7 +190,7 @@ class Continuation:
         c, d = self._row(tw, tmu)
         g0 = c.dot(a.w) + d * a.mu + sigma
         w_pred, mu_pred = w.copy(), mu
-        ok, its, mu = self.correct(w, mu, c, d, g0)
+        ok, its, mu = self.correct(w, mu, c, d, g0, reuse=self.factored is a)
         c.destroy()
         if ok:
             w_pred.axpy(-1.0, w)
@@ -260,7 +270,7 @@ class Continuation:
                 branch.stop_reason = reason
                 break
             ds = min(o.ds_max, max(o.ds_min, ds * float(np.clip(
-                o.newton_target_it / max(point.newton_its, 1), 0.5, 2.0))))
+                (o.newton_target_it / max(point.newton_its, 1)) ** 2, 0.5, 2.0))))
         return self._close(branch, t0)
 
     def _step(self, point: Point, prev: Point | None, ds: float):
@@ -280,9 +290,12 @@ class Continuation:
                 direction[0].destroy()
             if new is not None:
                 cos = self.cosine(point, new)
-                if cos >= o.min_cos or ds / 2 < o.ds_min:
+                jump = abs(new.n_negative - point.n_negative)
+                if (cos >= o.min_cos or ds / 2 < o.ds_min) and (
+                        jump <= o.max_index_jump or ds / 2 < o.ds_event):
                     return new, ds
-                log.info("step %.3e rejected: tangent turned (cos %.3f)", ds, cos)
+                log.info("step %.3e rejected: tangent turned (cos %.3f) or index jumped "
+                         "by %d", ds, cos, jump)
                 new.release()
             else:
                 log.info("step %.3e: corrector failed, halving", ds)

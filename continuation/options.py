@@ -40,7 +40,7 @@ class ContinuationOptions:
         (through the last two points; the tangent is used for the first step).
     newton_max_it, newton_target_it
         Corrector iterations allowed, and the count the step size aims at:
-        after a step with ``k`` iterations ``ds <- ds * clip(target / k, 1/2, 2)``.
+        after a step with ``k`` iterations ``ds <- ds * clip((target / k)^2, 1/2, 2)``.
     newton_stol
         Convergence: weighted norm of the Newton correction at most this.
     min_cos
@@ -51,6 +51,12 @@ class ContinuationOptions:
         Reject (and halve) a step whose corrector moves the point farther
         than ``max_correction * ds`` from the predictor (it would have left
         the branch it was on).
+    max_index_jump, ds_event
+        Reject (and halve) a step across which the stability index changes
+        by more than ``max_index_jump`` while the step is longer than
+        ``ds_event``: near a sharp corner of an imperfect path a long step can
+        land on a neighbouring branch, and a cluster of crossings is better
+        resolved by short steps.
     mu_min, mu_max
         Bounds of the parameter; the run stops after the step that leaves them.
     max_events
@@ -79,11 +85,13 @@ class ContinuationOptions:
     max_steps: int = 100
     direction: int = 1
     predictor: str = "tangent"
-    newton_max_it: int = 10
+    newton_max_it: int = 8
     newton_target_it: int = 4
     newton_stol: float = 1e-9
     min_cos: float = 0.9
     max_correction: float = 0.5
+    max_index_jump: int = 1
+    ds_event: float = 0.01
     mu_min: float = -math.inf
     mu_max: float = math.inf
     max_events: int = 0
@@ -97,7 +105,8 @@ class ContinuationOptions:
     n_event_modes: int = 2
 
     def __post_init__(self) -> None:
-        pos = ("ds", "ds_min", "ds_max", "newton_stol", "locate_tol", "max_correction")
+        pos = ("ds", "ds_min", "ds_max", "newton_stol", "locate_tol", "max_correction",
+           "ds_event")
         for name in pos:
             v = getattr(self, name)
             _check(isinstance(v, int | float) and math.isfinite(v) and v > 0,
@@ -106,7 +115,7 @@ class ContinuationOptions:
                f"continuation steps must satisfy ds_min <= ds <= ds_max, got "
                f"{self.ds_min!r} <= {self.ds!r} <= {self.ds_max!r}")
         ints = {"max_steps": 1, "newton_max_it": 1, "newton_target_it": 1,
-                "locate_max_it": 1, "max_events": 0, "n_eigenvalues": 0, "n_event_modes": 0}
+                "locate_max_it": 1, "max_events": 0, "max_index_jump": 1, "n_eigenvalues": 0, "n_event_modes": 0}
         for name, low in ints.items():
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= low,

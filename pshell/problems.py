@@ -55,12 +55,42 @@ class _ShellProblem:
     def create_matrix(self) -> PETSc.Mat:
         return self.asm.create_matrix()
 
+    @property
+    def p_ref(self) -> float:
+        """Reference pressure: the classical buckling pressure p_ci."""
+        return self.model.shell.material.p_classical(self.model.shell.slenderness)
+
+    def weights(self, out: PETSc.Vec) -> None:
+        """Arc-length weights: the root-mean-square control-point displacement
+        in units of h (``1 / (n_vertices h^2)``, so that step sizes do not
+        depend on the mesh); the rigid multipliers not at all (they vanish on
+        every equilibrium)."""
+        out.set(0.0)
+        n = self.model.local.n_vertices_global
+        out.getArray()[self.asm.owned_displacement_slice()] = 1.0 / (
+            n * self.model.shell.thickness**2)
+
     def inner(self, a: PETSc.Vec, b: PETSc.Vec) -> float:
-        """Arc-length inner product: displacements in units of h."""
-        h = self.model.shell.thickness
-        sl = self.asm.owned_displacement_slice()
-        loc = float(np.dot(a.getArray(readonly=True)[sl], b.getArray(readonly=True)[sl]))
-        return self.model.comm.tompi4py().allreduce(loc) / h**2
+        """Weighted inner product ``sum_i W_i a_i b_i`` (see :meth:`weights`)."""
+        W = self.create_vec()
+        self.weights(W)
+        W.pointwiseMult(W, a)
+        out = W.dot(b)
+        W.destroy()
+        return float(out)
+
+    def stability_b(self) -> PETSc.Mat:
+        """``B = diag(1 on displacement rows, 0 on multiplier rows)``."""
+        n_owned = self.asm.n_owned
+        B = PETSc.Mat().createAIJ((n_owned, self.asm.n_global), comm=self.model.comm)
+        B.setPreallocationNNZ((1, 0))
+        r0, _r1 = B.getOwnershipRange()
+        diag = np.zeros(n_owned)
+        diag[self.asm.owned_displacement_slice()] = 1.0
+        rows = np.arange(r0, r0 + n_owned, dtype=PETSc.IntType)
+        B.setValuesCSR(np.arange(n_owned + 1, dtype=PETSc.IntType), rows, diag)
+        B.assemble()
+        return B
 
     # helpers ----------------------------------------------------------
     def _rigid_rows(self) -> np.ndarray:
@@ -120,6 +150,10 @@ class PressureControl(_ShellProblem):
     n_extra = N_RIGID
     parameter_name = "pressure"
 
+    @property
+    def mu_scale(self) -> float:
+        return self.p_ref
+
     def pressure(self, w: PETSc.Vec, mu: float) -> float:
         return float(mu)
 
@@ -148,6 +182,20 @@ class VolumeControl(_ShellProblem):
     def __init__(self, model: ShellModel):
         super().__init__(model)
         self.s = self.alpha
+
+    @property
+    def mu_scale(self) -> float:
+        """Volume unit of the arc length: ``V0 h / R`` (the removed volume at
+        the classical pressure is about ``1.27 V0 h / R``)."""
+        return self.V0 * self.model.shell.thickness
+
+    def weights(self, out: PETSc.Vec) -> None:
+        """As for pressure control, and the fluid pressure ``p = s q`` in units
+        of ``p_ci``."""
+        super().weights(out)
+        if self.asm.is_last:
+            out.getArray()[self.asm.owned_displacement_slice().stop + N_RIGID] = (
+                self.s / self.p_ref) ** 2
 
     def pressure(self, w: PETSc.Vec, mu: float) -> float:
         _u, extra = self.split(w)

@@ -11,17 +11,6 @@ from pshell.problems import PressureControl, VolumeControl
 from stability.eigen import eigenpairs
 
 
-def _mass_like(prob, n_disp):
-    """B = diag(1 on displacement rows, 0 on multiplier rows), same layout."""
-    B = PETSc.Mat().createAIJ((prob.asm.n_owned, prob.asm.n_global), comm=prob.model.comm)
-    B.setPreallocationNNZ((1, 0))
-    r0, r1 = B.getOwnershipRange()
-    for i in range(r0, r1):
-        B.setValue(i, i, 1.0 if i < n_disp else 0.0)
-    B.assemble()
-    return B
-
-
 @pytest.mark.parametrize("cls", [PressureControl, VolumeControl])
 def test_constrained_spectrum(cls):
     model = make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=2.0)
@@ -31,7 +20,7 @@ def test_constrained_spectrum(cls):
     mu = model.reference_volume if cls is VolumeControl else 0.0  # unloaded either way
     prob.jacobian(w, mu, J)
     n = model.n_dofs
-    res = eigenpairs(J, _mass_like(prob, n), nev=6, n_constraints=prob.n_constraints,
+    res = eigenpairs(J, prob.stability_b(), nev=6, n_constraints=prob.n_constraints,
                      above_target=True)
     A = J.convert("dense").getDenseArray().copy()
     K, C = A[:n, :n], A[n:, :n]

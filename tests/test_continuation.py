@@ -98,7 +98,7 @@ def test_cluster_split_into_events():
     prob = alg.DenseProblem(f, jac, lambda x, mu: np.zeros(2), 2)
     for tol, mults in ((1e-3, [1, 1]), (0.08, [2])):
         _c, br = _trace(prob, [0.0, 0.0], 0.63, ds=0.5, ds_max=0.5, max_steps=3,
-                        cluster_tol=tol)
+                        cluster_tol=tol, ds_event=1.0)
         assert [e.multiplicity for e in br.events] == mults
         assert abs(br.events[0].mu - 1.0) < 1e-6
         if len(mults) == 2:
