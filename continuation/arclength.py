@@ -16,8 +16,10 @@ stability index and the bordered system ``[[J, F_mu], [t_k^T W, t_mu,k /
 mu_s^2]] (t, t_mu) = (0, 1)`` the new tangent, oriented along ``t_k`` by
 construction (its inner product with ``t_k`` is positive), so a fold is a sign
 change of ``t_mu``.  The step size follows the Newton count (target
-``newton_target_it``: ``ds <- ds clip((target / its)^2, 1/2, 2)``), is halved on failure or when the tangent turns too
-much, and is bounded by ``[ds_min, ds_max]``.
+``newton_target_it``: ``ds <- ds clip((target / its)^2, 1/2, 2)``); it is
+halved when the corrector fails, when the tangent turns too much, or when the
+stability index jumps by more than one (see the options), and it stays in
+``[ds_min, ds_max]``.
 """
 
 from __future__ import annotations
@@ -97,18 +99,23 @@ class Continuation:
 
     # Newton corrector ------------------------------------------------------
     def correct(self, w: PETSc.Vec, mu: float, c: PETSc.Vec, d: float,
-                g0: float, reuse: bool = False) -> tuple[bool, int, float]:
+                g0: float, reuse: bool = False, max_move: float = math.inf
+                ) -> tuple[bool, int, float]:
         """Newton on ``F = 0, c.w + d mu = g0`` from ``(w, mu)``; ``w`` in place.
 
         With ``reuse`` the first iteration keeps the factorisation in hand
         (that of the point the step starts from: a chord step, which saves one
         factorisation per step).  Fails early when a correction is larger than
-        the one before (from the third iteration on: Newton is not converging).
-        Returns ``(converged, iterations, mu)``.
+        the one before (from the third iteration on: Newton is not converging)
+        or when the iterate has moved farther than ``max_move`` from the
+        start (it is leaving the branch).  Returns ``(converged, iterations, mu)``.
         """
         o = self.opts
         prob = self.problem
         prev = math.inf
+        moved = w.duplicate()
+        moved.set(0.0)
+        dmoved = 0.0
         for it in range(1, o.newton_max_it + 1):
             prob.residual(w, mu, self.F)
             if not np.isfinite(self.F.norm()):
@@ -127,15 +134,20 @@ class Continuation:
             dw, dmu = self.solver.solve(self.Fmu, c, d, self.F, -g)
             w.axpy(1.0, dw)
             mu += dmu
+            moved.axpy(1.0, dw)
+            dmoved += dmu
             nrm = self.norm(dw, dmu)
             dw.destroy()
             log.debug("Newton %d: |dz| = %.3e", it, nrm)
             if not np.isfinite(nrm) or nrm > DIVERGENCE * max(o.ds_max, 1.0) or (
-                    it >= 3 and nrm > prev):
+                    it >= 3 and nrm > prev) or self.norm(moved, dmoved) > max_move:
+                moved.destroy()
                 return False, it, mu
             if nrm <= o.newton_stol:
+                moved.destroy()
                 return True, it, mu
             prev = nrm
+        moved.destroy()
         return False, o.newton_max_it, mu
 
     def finish(self, w: PETSc.Vec, mu: float, prev_tw: PETSc.Vec, prev_tmu: float,
@@ -189,16 +201,9 @@ class Continuation:
         mu = a.mu + sigma * tmu
         c, d = self._row(tw, tmu)
         g0 = c.dot(a.w) + d * a.mu + sigma
-        w_pred, mu_pred = w.copy(), mu
-        ok, its, mu = self.correct(w, mu, c, d, g0, reuse=self.factored is a)
+        ok, its, mu = self.correct(w, mu, c, d, g0, reuse=self.factored is a,
+                                   max_move=self.opts.max_correction * abs(sigma))
         c.destroy()
-        if ok:
-            w_pred.axpy(-1.0, w)
-            jump = self.norm(w_pred, mu - mu_pred)
-            if jump > self.opts.max_correction * abs(sigma):
-                log.info("step %.3e: corrector moved %.3e from the predictor", sigma, jump)
-                ok = False
-        w_pred.destroy()
         if not ok:
             w.destroy()
             return None

@@ -116,6 +116,8 @@ class Branch:
                                                      dtype=np.int32)),
             "event_n_negative_before": ("event", np.array([e.n_negative_before for e in ev],
                                                           dtype=np.int32)),
+            "event_n_negative_after": ("event", np.array([e.n_negative_after for e in ev],
+                                                         dtype=np.int32)),
             "event_located": ("event", np.array([e.located for e in ev], dtype=np.int8)),
         })
         for k in keys:

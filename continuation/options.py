@@ -115,7 +115,8 @@ class ContinuationOptions:
                f"continuation steps must satisfy ds_min <= ds <= ds_max, got "
                f"{self.ds_min!r} <= {self.ds!r} <= {self.ds_max!r}")
         ints = {"max_steps": 1, "newton_max_it": 1, "newton_target_it": 1,
-                "locate_max_it": 1, "max_events": 0, "max_index_jump": 1, "n_eigenvalues": 0, "n_event_modes": 0}
+                "locate_max_it": 1, "max_events": 0, "max_index_jump": 1, "n_eigenvalues": 0,
+                "n_event_modes": 0}
         for name, low in ints.items():
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= low,

@@ -1,4 +1,4 @@
-"""Command line: ``pshell solve | buckle | info | demo``.
+"""Command line: ``pshell run | diagram | solve | buckle | info | demo``.
 
 Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
@@ -123,6 +123,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative spread of a cluster of nearly equal pressures (default 1e-3)")
     _add_output_args(p, "the modes")
     p.set_defaults(func=cmd_buckle)
+    p = sub.add_parser("run", help="continuation of a shell described by a TOML config")
+    p.add_argument("config", help="TOML file (sections shell, mesh, imperfection, load, "
+                                  "continuation, output; see pshell.config)")
+    p.add_argument("-o", "--output", default=None,
+                   help="result Dataset (.nc; default: CONFIG with .nc)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config key (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("diagram", help="bifurcation diagram of a run (no MPI needed)")
+    p.add_argument("file", help="Dataset written by pshell run")
+    p.add_argument("-x", default=None, help="per-step variable on the x axis (default: "
+                                            "dV_over_V0 for volume control, "
+                                            "max_deflection_over_h for pressure control)")
+    p.add_argument("-y", default="pressure_over_pci",
+                   help="per-step variable on the y axis (default pressure_over_pci)")
+    p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
+    p.set_defaults(func=cmd_diagram)
     p = sub.add_parser("info", help="summarise a result file")
     p.add_argument("file")
     p.set_defaults(func=cmd_info)
@@ -217,6 +235,88 @@ def cmd_buckle(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from petsc4py import PETSc
+
+    from .config import load_config
+    from .run_job import format_run, run_continuation
+
+    cfg = load_config(args.config, args.set)
+    output = args.output or os.path.splitext(args.config)[0] + ".nc"
+    _check_output(output, ".nc")
+    progress = None if args.no_progress else _Progress(cfg)
+    try:
+        ds, shapes = run_continuation(cfg, PETSc.COMM_WORLD, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    if ds is not None:
+        from .io import write_run
+
+        write_run(ds, output, shapes)
+        _say(format_run(ds))
+        _say(f"wrote {output}" + (f" and {len(shapes)} shape file(s)" if shapes else ""))
+    return 0
+
+
+class _Progress:
+    """Progress bar on rank 0: steps done, parameter, stability index, events."""
+
+    def __init__(self, cfg):
+        from tqdm import tqdm
+
+        self.p_ci = cfg.shell.material.p_classical(cfg.shell.slenderness)
+        self.bar = tqdm(total=cfg.continuation.max_steps, unit="step", file=sys.stderr,
+                        disable=_rank() != 0, dynamic_ncols=True)
+
+    def __call__(self, point, branch) -> None:
+        steps = sum(1 for p in branch.points if not p.is_event) - 1
+        self.bar.n = steps
+        self.bar.set_postfix_str(f"p/p_ci={point.observed['pressure'] / self.p_ci:.5f} "
+                                 f"dV/V0={point.observed['dV_over_V0']:.5f} "
+                                 f"n_neg={point.n_negative} events={len(branch.events)}",
+                                 refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def cmd_diagram(args) -> int:
+    from .diagram import plot_diagram
+
+    _check_output(args.output, os.path.splitext(args.output)[1] or ".png")
+    if os.path.splitext(args.output)[1] not in (".png", ".pdf", ".svg"):
+        raise InputError(f"figure {args.output!r} must end in .png, .pdf or .svg")
+    from .diagram import diagram_variables
+
+    ds = _load(args.file)
+    if "n_negative" not in ds or "step" not in ds.dims:
+        raise InputError(f"{args.file!r} is not a run Dataset (written by pshell run)")
+    from .diagram import default_x
+
+    args.x = args.x or default_x(ds)
+    for name in (args.x, args.y):
+        if name not in diagram_variables(ds):
+            raise InputError(f"{name!r} is not a per-step variable of the run (allowed: "
+                             f"{', '.join(sorted(diagram_variables(ds)))})")
+    if _rank() == 0:
+        plot_diagram(ds, args.output, x=args.x, y=args.y)
+    _say(f"wrote {args.output}")
+    return 0
+
+
+def _load(path: str):
+    import xarray as xr
+
+    if not os.path.isfile(path):
+        raise InputError(f"file {path!r} does not exist")
+    try:
+        return xr.load_dataset(path)
+    except Exception as exc:
+        raise InputError(f"{path!r} is not a readable netCDF file ({exc})") from None
+
+
 def format_solve(ds) -> str:
     """Short human summary of a ``solve`` Dataset."""
     a = ds.attrs
@@ -233,15 +333,12 @@ def format_solve(ds) -> str:
 
 
 def cmd_info(args) -> int:
-    import xarray as xr
+    ds = _load(args.file)
+    if "n_negative" in ds and "step" in ds.dims:
+        from .run_job import format_run
 
-    if not os.path.isfile(args.file):
-        raise InputError(f"file {args.file!r} does not exist")
-    try:
-        ds = xr.load_dataset(args.file)
-    except Exception as exc:
-        raise InputError(f"{args.file!r} is not a readable netCDF file ({exc})") from None
-    if "control" in ds.attrs and "w_mean" in ds:
+        _say(format_run(ds))
+    elif "control" in ds.attrs and "w_mean" in ds:
         _say(format_solve(ds))
     elif "mode" in ds.dims and "degree" in ds:
         from .buckle_job import format_buckle

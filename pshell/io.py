@@ -81,6 +81,33 @@ def write_results(ds, path: str, shape: dict | None = None,
         ds.to_netcdf(tmp_nc, engine="netcdf4")
 
 
+def write_run(ds, path: str, shapes: list[tuple[str, dict]]) -> list[str]:
+    """Write a run's Dataset with one VTU per shape and a ParaView collection.
+
+    The shapes go to ``<stem>_<label>.vtu`` beside ``path`` and are listed in
+    ``<stem>.pvd`` (open that in ParaView to step through them); every file
+    is written atomically and the Dataset last, so a complete ``.nc`` means a
+    complete run.  Returns the shape file names (also in the attribute
+    ``shape_files``).
+    """
+    stem = os.path.splitext(path)[0]
+    names = []
+    for label, shape in shapes:
+        vtu = f"{stem}_{label}.vtu"
+        write_vtu(vtu, shape["points"], shape["triangles"], point_data=shape.get("point_data"))
+        names.append(os.path.basename(vtu))
+    if names:
+        entries = "".join(f'<DataSet timestep="{k}" part="0" file="{n}"/>\n'
+                          for k, n in enumerate(names))
+        with atomic_path(stem + ".pvd") as tmp, open(tmp, "w") as fh:
+            fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n'
+                     f"<Collection>\n{entries}</Collection>\n</VTKFile>\n")
+    ds.attrs["shape_files"] = " ".join(names)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
+    return names
+
+
 def write_vtu(path: str, points: np.ndarray, triangles: np.ndarray,
               point_data: dict[str, np.ndarray] | None = None,
               cell_data: dict[str, np.ndarray] | None = None, atomic: bool = True) -> None:

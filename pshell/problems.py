@@ -82,7 +82,8 @@ class _ShellProblem:
     def stability_b(self) -> PETSc.Mat:
         """``B = diag(1 on displacement rows, 0 on multiplier rows)``."""
         n_owned = self.asm.n_owned
-        B = PETSc.Mat().createAIJ((n_owned, self.asm.n_global), comm=self.model.comm)
+        size = (n_owned, self.asm.n_global)
+        B = PETSc.Mat().createAIJ((size, size), comm=self.model.comm)
         B.setPreallocationNNZ((1, 0))
         r0, _r1 = B.getOwnershipRange()
         diag = np.zeros(n_owned)
@@ -193,9 +194,9 @@ class VolumeControl(_ShellProblem):
         """As for pressure control, and the fluid pressure ``p = s q`` in units
         of ``p_ci``."""
         super().weights(out)
+        arr = out.getArray()  # on every rank: PETSc's cached norms follow the state
         if self.asm.is_last:
-            out.getArray()[self.asm.owned_displacement_slice().stop + N_RIGID] = (
-                self.s / self.p_ref) ** 2
+            arr[self.asm.owned_displacement_slice().stop + N_RIGID] = (self.s / self.p_ref) ** 2
 
     def pressure(self, w: PETSc.Vec, mu: float) -> float:
         _u, extra = self.split(w)
@@ -222,6 +223,6 @@ class VolumeControl(_ShellProblem):
 
     def dF_dmu(self, w: PETSc.Vec, mu: float, out: PETSc.Vec) -> None:
         out.set(0.0)
+        arr = out.getArray()  # on every rank: PETSc's cached norms follow the state
         if self.asm.is_last:
-            arr = out.getArray()
             arr[self.asm.owned_displacement_slice().stop + N_RIGID] = -self.s

@@ -1,0 +1,231 @@
+"""Run configuration: a TOML file validated completely before anything runs.
+
+Sections and keys (every key optional; unknown sections or keys are errors)::
+
+    [shell]          slenderness = 50.0      R/h (R = 1), in [5, 10000]
+                     lam = 1.0               E_z / E_m, in [0.01, 100]
+                     nu = 0.3                Poisson ratio
+                     poisson_rule = "auto"   "pressure" (nu_zm = nu sqrt(lam)),
+                                             "volume" (max(nu_zm, nu_mz) = nu) or
+                                             "auto" (follows load.control)
+                     fixed_modulus = "meridional"   or "zonal", "geometric-mean"
+                     polar_axis = [0, 0, 1]  axis of the orthotropy frame
+    [mesh]           kind = "icosphere"      or "sphere", "spheroid", "file"
+                     level = 4               icosphere level 0..7
+                     size = 0.1              gmsh target size (sphere, spheroid)
+                     axes = [1, 1]           spheroid semi-axes (equatorial, polar)
+                     path = ""               gmsh .msh file (kind = "file"),
+                                             relative to the config file
+                     quadrature = 3          points per triangle: 1, 3 or 6
+    [imperfection]   sigma = 0.0             log-normal spread of element moduli
+                     seed = 0                random seed (non-negative integer)
+    [load]           control = "pressure"    or "volume" (fluid removed from inside)
+    [continuation]   max_steps = 60          continuation steps
+                     max_events = 1          stop after this many events (0: none)
+                     max_pressure_ratio = 2.0   pressure control: stop when
+                                             |p| / p_ci exceeds it
+                     max_dV_over_V0 = 0.2    volume control: stop when |dV/V0|
+                                             exceeds it
+                     target = ""             stop when this per-step variable
+                     target_value = nan      (e.g. "dV_over_V0") crosses the value
+                     ds = 0.05, ds_min = 1e-5, ds_max = 0.1   steps in the
+                                             weighted arc length (RMS displacement
+                                             / h, p / p_ci, dV / (V0 h / R))
+                     n_eigenvalues = 3       eigenvalues of the tangent nearest 0
+                                             stored per step
+                     and every other field of continuation.ContinuationOptions:
+                     predictor, newton_max_it, newton_target_it, newton_stol,
+                     min_cos, max_correction, max_index_jump, ds_event,
+                     locate_tol, locate_max_it, cluster_tol, n_event_modes
+    [output]         shapes = "events"       ParaView files of the shape at the
+                                             events, at "all" steps, or "none"
+
+``--set section.key=value`` overrides a key (the value is read as TOML, and as
+a plain string if that fails).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, fields, replace
+
+from continuation import ContinuationOptions, OptionsError
+
+from .errors import InputError
+from .options import ImperfectionOptions, MeshOptions, ShellOptions
+
+CONT_FIELDS = {f.name for f in fields(ContinuationOptions)} - {
+    "mu_min", "mu_max", "direction", "target_name", "target_value", "detect_events"}
+
+#: pshell's own defaults for the continuation of shells (others: the dataclass's)
+CONT_DEFAULTS = {"max_steps": 60, "max_events": 1, "ds": 0.05, "ds_min": 1e-5,
+                 "ds_max": 0.1, "n_eigenvalues": 3}
+
+SCHEMA: dict[str, dict[str, object]] = {
+    "shell": {"slenderness": 50.0, "lam": 1.0, "nu": 0.3, "poisson_rule": "auto",
+              "fixed_modulus": "meridional", "polar_axis": [0.0, 0.0, 1.0]},
+    "mesh": {"kind": "icosphere", "level": 4, "size": 0.1, "axes": [1.0, 1.0], "path": "",
+             "quadrature": 3},
+    "imperfection": {"sigma": 0.0, "seed": 0},
+    "load": {"control": "pressure"},
+    "continuation": {**{k: getattr(ContinuationOptions(), k) for k in sorted(CONT_FIELDS)},
+                     **CONT_DEFAULTS, "max_pressure_ratio": 2.0, "max_dV_over_V0": 0.2,
+                     "target": "", "target_value": math.nan},
+    "output": {"shapes": "events"},
+}
+
+SHAPES = ("events", "all", "none")
+CONTROLS = ("pressure", "volume")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A validated run: model options, control, continuation and output."""
+
+    shell: ShellOptions
+    mesh: MeshOptions
+    imperfection: ImperfectionOptions
+    control: str
+    continuation: ContinuationOptions
+    max_pressure_ratio: float
+    max_dV_over_V0: float
+    shapes: str
+    table: dict  # the complete key table, for the Dataset's attributes
+
+
+def _typed(section: str, key: str, value, default):
+    """``value`` checked against the type of ``default``."""
+    where = f"{section}.{key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{where} must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InputError(f"{where} must be a string, got {value!r}")
+        return value
+    if isinstance(default, list):
+        if (not isinstance(value, list) or len(value) != len(default)
+                or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                           for v in value)):
+            raise InputError(f"{where} must be a list of {len(default)} numbers, got {value!r}")
+        return [float(v) for v in value]
+    raise AssertionError(where)
+
+
+def parse_override(text: str) -> tuple[str, str, object]:
+    """``section.key=value`` -> ``(section, key, value)``."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise InputError(f"--set expects section.key=value, got {text!r}")
+    name, raw = text.split("=", 1)
+    section, key = name.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return section, key, value
+
+
+def read_table(path: str) -> dict:
+    """The TOML file as a dict (one-line errors for missing/unreadable files)."""
+    if not os.path.isfile(path):
+        raise InputError(f"config file {path!r} does not exist")
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"config file {path!r} is not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise InputError(f"config file {path!r} cannot be read ({exc.strerror})") from None
+
+
+def merge(table: dict, overrides=()) -> dict:
+    """Defaults, the file's table and the overrides, checked key by key."""
+    full = {s: dict(keys) for s, keys in SCHEMA.items()}
+    items = []
+    for section, keys in table.items():
+        if section not in SCHEMA:
+            raise InputError(f"unknown config section [{section}] (allowed: "
+                             f"{', '.join(SCHEMA)})")
+        if not isinstance(keys, dict):
+            raise InputError(f"config entry {section!r} must be a [section]")
+        items += [(section, k, v) for k, v in keys.items()]
+    items += list(overrides)
+    for section, key, value in items:
+        if section not in SCHEMA:
+            raise InputError(f"unknown config section [{section}] (allowed: "
+                             f"{', '.join(SCHEMA)})")
+        if key not in SCHEMA[section]:
+            raise InputError(f"unknown key {section}.{key} (allowed: "
+                             f"{', '.join(sorted(SCHEMA[section]))})")
+        full[section][key] = _typed(section, key, value, SCHEMA[section][key])
+    return full
+
+
+def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
+    """Validate a complete table into a :class:`RunConfig` (raises InputError)."""
+    t = merge(table, overrides)
+    s, m, i, load, c = (t[k] for k in ("shell", "mesh", "imperfection", "load",
+                                       "continuation"))
+    if load["control"] not in CONTROLS:
+        raise InputError(f"load.control must be one of {CONTROLS}, got {load['control']!r}")
+    rule = s["poisson_rule"]
+    if rule == "auto":
+        rule = load["control"]
+    if rule not in ("pressure", "volume"):
+        raise InputError(f"shell.poisson_rule must be 'auto', 'pressure' or 'volume', "
+                         f"got {s['poisson_rule']!r}")
+    shell = ShellOptions(slenderness=s["slenderness"], lam=s["lam"], nu=s["nu"],
+                         poisson_rule=rule, fixed_modulus=s["fixed_modulus"],
+                         polar_axis=tuple(s["polar_axis"]))
+    path = m["path"]
+    if path and not os.path.isabs(path):
+        path = os.path.join(base_dir, path)
+    mesh = MeshOptions(kind=m["kind"], level=m["level"], size=m["size"], axes=tuple(m["axes"]),
+                       path=path, quadrature=m["quadrature"])
+    imp = ImperfectionOptions(sigma=i["sigma"], seed=i["seed"])
+    for key in ("max_pressure_ratio", "max_dV_over_V0"):
+        if not (math.isfinite(c[key]) and c[key] > 0):
+            raise InputError(f"continuation.{key} must be a positive number, got {c[key]!r}")
+    if c["max_dV_over_V0"] >= 1:
+        raise InputError(f"continuation.max_dV_over_V0 must be below 1, got "
+                         f"{c['max_dV_over_V0']!r}")
+    if t["output"]["shapes"] not in SHAPES:
+        raise InputError(f"output.shapes must be one of {SHAPES}, got "
+                         f"{t['output']['shapes']!r}")
+    try:
+        cont = ContinuationOptions(**{k: c[k] for k in CONT_FIELDS},
+                                   target_name=c["target"], target_value=c["target_value"])
+    except OptionsError as exc:
+        raise InputError(str(exc)) from None
+    return RunConfig(shell=shell, mesh=mesh, imperfection=imp, control=load["control"],
+                     continuation=cont, max_pressure_ratio=c["max_pressure_ratio"],
+                     max_dV_over_V0=c["max_dV_over_V0"], shapes=t["output"]["shapes"],
+                     table=t)
+
+
+def load_config(path: str, overrides: list[str] = ()) -> RunConfig:
+    """Read, merge and validate a config file with ``--set`` overrides."""
+    table = read_table(path)
+    return build_config(table, [parse_override(o) for o in overrides],
+                        base_dir=os.path.dirname(os.path.abspath(path)))
+
+
+def with_bounds(cfg: RunConfig, p_ci: float, V0: float) -> ContinuationOptions:
+    """The continuation options with the parameter bounds and direction of the
+    control (pressure from 0 upward; volume from V0 downward)."""
+    if cfg.control == "pressure":
+        r = cfg.max_pressure_ratio * p_ci
+        return replace(cfg.continuation, mu_min=-r, mu_max=r, direction=1)
+    d = cfg.max_dV_over_V0 * V0
+    return replace(cfg.continuation, mu_min=V0 - d, mu_max=V0 + d, direction=-1)
