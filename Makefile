@@ -39,6 +39,7 @@ test-mpi: setup
 bench: setup
 	$(PY) benchmarks/assembly.py
 	$(MPIEXEC) $(PY) benchmarks/assembly.py
+	$(MPIEXEC) $(PY) benchmarks/continuation.py --levels 5
 
 lint: setup
 	$(PY) -m ruff --version >/dev/null 2>&1 || PIP_CONSTRAINT=$(VENV)/constraints.txt $(PY) -m pip install -q ruff

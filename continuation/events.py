@@ -12,11 +12,11 @@ by a safeguarded regula falsi (Illinois) in ``sigma``: the bracket is kept by
 an exact indicator -- the sign of ``t_mu`` for folds, the inertia count for
 branch points -- while the secant steps use a smooth test function --
 ``t_mu`` itself, or the eigenvalue of ``J x = lam B x`` nearest 0.  It stops
-when the parameter varies by less than ``locate_tol * max(|mu|, mu_scale)``
-across the bracket (first-order bound ``width * max|t_mu|``).
+when the parameter varies by less than ``locate_tol * mu_scale`` across the
+bracket (first-order bound ``width * max|t_mu|``).
 
 Eigenvalues of a nearly degenerate cluster cross zero close together.
-Crossings within ``cluster_tol * max(|mu|, mu_scale)`` of the first form one
+Crossings within ``cluster_tol * mu_scale`` of the first form one
 event whose multiplicity is the jump of ``n_negative`` over that window;
 further crossings between the window and ``b`` are located as further
 events.  Each located event carries the eigenpairs nearest 0 (multiplicity
@@ -59,7 +59,9 @@ def detect_events(cont, a: Point, b: Point, branch: Branch) -> list[Event]:
 
 
 def _scale(cont, mu: float) -> float:
-    return max(abs(mu), cont.ms)
+    """The parameter's reference scale ``mu_scale`` (for shells ``p_ci``, or
+    ``V0 h / R`` under volume control, where ``|V| ~ V0`` would be far too loose)."""
+    return cont.ms
 
 
 def _nearest_eig(cont, p: Point) -> float:

@@ -69,9 +69,9 @@ class ContinuationOptions:
         branch points.
     locate_tol, locate_max_it
         Events are located until the parameter is known to
-        ``locate_tol * max(|mu|, mu_scale)``.
+        ``locate_tol * mu_scale`` (the problem's reference scale of ``mu``).
     cluster_tol
-        Crossings within ``cluster_tol * max(|mu|, mu_scale)`` of the first one
+        Crossings within ``cluster_tol * mu_scale`` of the first one
         form one event (a cluster of nearly equal critical eigenvalues).
     n_eigenvalues
         Eigenvalues of the tangent nearest 0 stored at every point (0: none).
@@ -88,7 +88,7 @@ class ContinuationOptions:
     newton_max_it: int = 8
     newton_target_it: int = 4
     newton_stol: float = 1e-9
-    min_cos: float = 0.9
+    min_cos: float = 0.8
     max_correction: float = 0.5
     max_index_jump: int = 1
     ds_event: float = 0.01

@@ -20,14 +20,18 @@ from .run_job import format_run, run_continuation
 DEMO_TABLE = {
     "shell": {"slenderness": 50.0, "lam": 1.0},
     "imperfection": {"sigma": 0.001, "seed": 0},
-    "continuation": {"max_steps": 45, "max_events": 0},
 }
+#: pressure control: some way down the unstable branch after the collapse;
+#: volume control: until the snapped-back branch becomes stable again
+DEMO_CONTINUATION = {"pressure": {"max_steps": 45, "max_events": 0},
+                     "volume": {"max_steps": 150, "max_events": 2}}
 
 
 def run_demo(level: int = 4, out: str = "demo-out", say=print) -> None:
     comm = PETSc.COMM_WORLD
     for control in ("pressure", "volume"):
-        table = {**DEMO_TABLE, "mesh": {"level": level}, "load": {"control": control}}
+        table = {**DEMO_TABLE, "mesh": {"level": level}, "load": {"control": control},
+                 "continuation": DEMO_CONTINUATION[control]}
         cfg = build_config(table)
         ds, shapes = run_continuation(cfg, comm)
         if ds is None:

@@ -64,6 +64,10 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
             progress(point, branch)
 
     branch = cont.run(problem.create_vec(), mu0, callback=on_point)
+    if not branch.points:
+        from .static import SolveError
+
+        raise SolveError("the unloaded state did not converge (first point of the path)")
     events = _event_modes(model, problem, branch, cfg)
     event_shapes = [(k, limit_points(model, problem.asm.local_displacement(e.point.w)))
                     for k, e in enumerate(branch.events)]
