@@ -178,16 +178,14 @@ class Continuation:
                    step_size=float(ds), newton_its=int(its), n_negative=int(n_neg),
                    residual_norm=float(self.F.norm()), observed=prob.observe(w, mu),
                    eigenvalues=eig)
-        self.factored = pt if not self.opts.n_eigenvalues else None
+        self.factored = pt
         return pt
 
     def eigenvalues(self, nev: int, tol: float | None = None):
         """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point."""
         self.n_eigensolves += 1
-        res = nearest_eigenvalues(self.J, self.B, nev, factorization=self.solver.fac,
-                                  tol=tol, prefix=self.eig_prefix)
-        self.factored = None  # SLEPc resets the solver it borrowed
-        return res
+        return nearest_eigenvalues(self.J, self.B, nev, factorization=self.solver.fac,
+                                   tol=tol, prefix=self.eig_prefix)
 
     def point_at(self, a: Point, sigma: float, direction=None) -> Point | None:
         """The corrected point at arc length ``sigma`` from ``a`` (None: no convergence).

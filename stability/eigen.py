@@ -194,6 +194,16 @@ def nearest_eigenvalues(A: PETSc.Mat, B: PETSc.Mat | None, nev: int,
     return res
 
 
+class _FactorSolve:
+    """Python PC context: ``y = A^-1 x`` by a kept factorisation."""
+
+    def __init__(self, factorization):
+        self.factorization = factorization
+
+    def apply(self, _pc, x, y):
+        self.factorization.solve(x, y)
+
+
 def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None,
            tol=None) -> EigenResult:
     eps = SLEPc.EPS().create(comm=A.getComm())
@@ -212,10 +222,18 @@ def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None,
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     if factorization is not None:
-        # sigma = 0: the operator is A itself, already factorised
         st.setMatMode(SLEPc.ST.MatMode.INPLACE)
-        st.setKSP(factorization.ksp)
     eps.setFromOptions()
+    if factorization is not None:
+        # sigma = 0: the operator is A itself, already factorised.  The solves go
+        # through a Python PC that applies that factorisation; handing SLEPc the
+        # factorisation's own KSP instead makes it set the KSP up again, which
+        # refactorises and keeps the old MUMPS instance alive.
+        ksp = st.getKSP()
+        ksp.setType(PETSc.KSP.Type.PREONLY)
+        pc = ksp.getPC()
+        pc.setType(PETSc.PC.Type.PYTHON)
+        pc.setPythonContext(_FactorSolve(factorization))
     if tol is not None:
         eps.setTolerances(tol=tol)
     eps.solve()
