@@ -95,17 +95,18 @@ def summary() -> None:
         rows = [json.loads(line) for line in fh if line.strip()]
     groups: dict = {}
     for r in rows:
-        groups.setdefault((r["control"], r["slenderness"], r["lam"], r["level"]), []).append(r)
-    print(f"{'control':8} {'R/h':>4} {'lam':>5} {'lvl':>3} {'seeds':>5} {'p_c/p_ci':>9} "
-          f"{'std':>8} {'p_c/p_stiff':>11} {'kind':>5} {'l':>3} {'steps':>5} {'wall s':>7}")
-    for (control, rh, lam, level), rs in sorted(groups.items()):
+        groups.setdefault((r["control"], r["slenderness"], r["lam"], r["level"], r["sigma"]),
+                          []).append(r)
+    print(f"{'control':8} {'R/h':>4} {'lam':>5} {'lvl':>3} {'sigma':>6} {'seeds':>5} {'p_c/p_ci':>9} "
+          f"{'std':>8} {'p_c/p_stiff':>11} {'kind':>5} {'l':>5} {'steps':>5} {'wall s':>7}")
+    for (control, rh, lam, level, sigma), rs in sorted(groups.items()):
         p = np.array([r["p_c_over_pci"] for r in rs])
         ps = np.array([r["p_c_over_pc_stiff"] for r in rs])
         kinds = {r["kind"] for r in rs}
         degs = sorted({r["degree"] for r in rs})
-        print(f"{control:8} {rh:4g} {lam:5g} {level:3d} {len(rs):5d} {p.mean():9.5f} "
+        print(f"{control:8} {rh:4g} {lam:5g} {level:3d} {sigma:6g} {len(rs):5d} {p.mean():9.5f} "
               f"{p.std(ddof=1) if len(p) > 1 else 0.0:8.5f} {ps.mean():11.5f} "
-              f"{'/'.join(sorted(kinds))[:5]:>5} {','.join(map(str, degs)):>3} "
+              f"{'/'.join(sorted(kinds))[:5]:>5} {','.join(map(str, degs)):>5} "
               f"{np.mean([r['steps'] for r in rs]):5.0f} "
               f"{np.mean([r['wall_s'] for r in rs]):7.1f}")
 

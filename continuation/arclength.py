@@ -41,6 +41,8 @@ from .options import ContinuationOptions
 log = logging.getLogger(__name__)
 
 DIVERGENCE = 1e3
+#: relative accuracy of the eigenvalues stored per point (a monitor, not a result)
+MONITOR_TOL = 1e-6
 
 
 class Continuation:
@@ -170,16 +172,20 @@ class Continuation:
             tmu /= nrm
         else:
             tw, tmu = tangent[0].copy(), float(tangent[1])
-        eig = np.zeros(0)
-        if self.opts.n_eigenvalues:
-            eig = np.sort(self.eigenvalues(self.opts.n_eigenvalues).values)
         prob.residual(w, mu, self.F)
         pt = Point(w=w, mu=float(mu), tw=tw, tmu=float(tmu), arclength=float(arclength),
                    step_size=float(ds), newton_its=int(its), n_negative=int(n_neg),
-                   residual_norm=float(self.F.norm()), observed=prob.observe(w, mu),
-                   eigenvalues=eig)
+                   residual_norm=float(self.F.norm()), observed=prob.observe(w, mu))
         self.factored = pt
         return pt
+
+    def _monitor(self, point: Point) -> None:
+        """Eigenvalues nearest 0 at an accepted point (its J is the one factorised)."""
+        if self.opts.n_eigenvalues and self.factored is point:
+            res = self.eigenvalues(self.opts.n_eigenvalues, tol=MONITOR_TOL)
+            point.eigenvalues = np.sort(res.values)
+            for v in res.vectors:
+                v.destroy()
 
     def eigenvalues(self, nev: int, tol: float | None = None):
         """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point."""
@@ -242,6 +248,7 @@ class Continuation:
                 return self._close(branch, t0)
         else:
             point = self.finish(w0.copy(), mu0, None, 0.0, 0.0, 0.0, 0, tangent=tangent)
+        self._monitor(point)
         branch.points.append(point)
         if callback:
             callback(point, branch)
@@ -257,6 +264,7 @@ class Continuation:
                 branch.stop_reason = "step_size"
                 break
             steps += 1
+            self._monitor(new)
             if o.detect_events and not (steps == 1 and tangent is not None):
                 for ev in detect_events(self, point, new, branch):
                     ev.step = len(branch.points)
