@@ -375,8 +375,11 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0]] + petsc_args)
-    if args.verbose and _rank() == 0:
-        logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    if _rank() == 0:
+        logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                            format="%(name)s: %(message)s")
+    else:
+        logging.disable(logging.CRITICAL)  # one reporter: warnings come from rank 0 only
     from .static import SolveError
 
     try:
