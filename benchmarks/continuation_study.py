@@ -98,7 +98,8 @@ def summary() -> None:
         groups.setdefault((r["control"], r["slenderness"], r["lam"], r["level"], r["sigma"]),
                           []).append(r)
     print(f"{'control':8} {'R/h':>4} {'lam':>5} {'lvl':>3} {'sigma':>6} {'seeds':>5} "
-          f"{'p_c/p_ci':>9} {'std':>8} {'p_c/p_stiff':>11} {'kind':>5} {'l':>5} {'steps':>5} {'wall s':>7}")
+          f"{'p_c/p_ci':>9} {'std':>8} {'p_c/p_stiff':>11} {'kind':>5} {'l':>5} {'steps':>5} "
+          f"{'wall s':>7}")
     for (control, rh, lam, level, sigma), rs in sorted(groups.items()):
         p = np.array([r["p_c_over_pci"] for r in rs])
         ps = np.array([r["p_c_over_pc_stiff"] for r in rs])
