@@ -22,6 +22,8 @@ import subprocess
 import sys
 import time
 
+from _results import machine_meta, write_rows
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
@@ -135,14 +137,8 @@ def main() -> None:
             s = by[(level, 1)]["tangent_s"] / by[(level, 2)]["tangent_s"]
             sr = by[(level, 1)]["residual_s"] / by[(level, 2)]["residual_s"]
             print(f"level {level}: 2-rank speed-up  tangent {s:.2f}x  residual {sr:.2f}x")
-    meta = {"machine": platform.node(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "python": platform.python_version(),
-            "date": time.strftime("%Y-%m-%d %H:%M")}
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as fh:
-        json.dump({"meta": meta, "rows": rows}, fh, indent=1)
-    os.replace(tmp, args.out)
+    write_rows(args.out, rows, machine_meta(
+        processor=platform.processor() or platform.machine(), python=platform.python_version()))
     print(f"wrote {args.out}")
 
 

@@ -15,11 +15,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
+
+from _results import machine_meta, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -98,12 +99,7 @@ def main() -> None:
         r = rows[-1]
         print(f"{n:5d} {r['dofs']:8d} {modes:6d} {wall:9.1f} {r['factor_s']:9.2f} "
               f"{r['ratio']:6.1f}", flush=True)
-    meta = {"machine": platform.node(), "cpus": os.cpu_count(),
-            "date": time.strftime("%Y-%m-%d %H:%M")}
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out + ".tmp", "w") as fh:
-        json.dump({"meta": meta, "rows": rows}, fh, indent=1)
-    os.replace(args.out + ".tmp", args.out)
+    write_rows(args.out, rows, machine_meta())
 
 
 if __name__ == "__main__":

@@ -14,11 +14,12 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
 import time
+
+from _results import read_rows, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -40,9 +41,7 @@ def main() -> None:
     from pshell.buckle_job import analytic_spectrum, run_buckle
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 
-    rows = []
-    if os.path.exists(args.out):
-        rows = json.load(open(args.out)).get("rows", [])
+    rows = read_rows(args.out)
     done = {(r["slenderness"], r["level"]) for r in rows}
     for s in args.slenderness:
         for level in args.levels:
@@ -65,11 +64,7 @@ def main() -> None:
             print(f"R/h={s:g} level {level}: {len(ds.mode)} modes in {wall:.0f} s; lowest "
                   f"{ds.pressure_over_pci.values.min():.5f} (degree "
                   f"{int(ds.degree.values[0])})", flush=True)
-            tmp = args.out + ".tmp"
-            os.makedirs(os.path.dirname(args.out), exist_ok=True)
-            with open(tmp, "w") as fh:
-                json.dump({"rows": rows}, fh, indent=1)
-            os.replace(tmp, args.out)
+            write_rows(args.out, rows)
     print(table(rows, analytic_spectrum))
 
 

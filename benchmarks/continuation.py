@@ -14,13 +14,12 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import sys
 import time
 
 import petsc4py
+from _results import machine_meta, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -102,12 +101,7 @@ def main() -> None:
               f"{row['step_over_factor']:9.2f} {row['newton_per_step_plus_one']:7.2f}",
               flush=True)
     if mpi.rank == 0:
-        meta = {"machine": platform.node(), "cpus": os.cpu_count(),
-                "date": time.strftime("%Y-%m-%d %H:%M")}
-        os.makedirs(os.path.dirname(args.out), exist_ok=True)
-        with open(args.out + ".tmp", "w") as fh:
-            json.dump({"meta": meta, "rows": rows}, fh, indent=1)
-        os.replace(args.out + ".tmp", args.out)
+        write_rows(args.out, rows, machine_meta())
 
 
 if __name__ == "__main__":

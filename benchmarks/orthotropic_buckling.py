@@ -13,10 +13,11 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
+
+from _results import read_rows, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -40,9 +41,7 @@ def main() -> None:
     from pshell.buckle_job import run_buckle
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 
-    rows = []
-    if os.path.exists(args.out):
-        rows = [r for r in json.load(open(args.out))["rows"] if r["level"] == args.level]
+    rows = [r for r in read_rows(args.out) if r["level"] == args.level]
     done = {(r["slenderness"], r["lam"]) for r in rows}
     for s in args.slenderness:
         for lam in args.lam:
@@ -73,10 +72,7 @@ def main() -> None:
                   f"p_c/p_stiff={r['p_c_over_pc_stiff']:.4f} local={r['p_local_over_pci']:.4f} "
                   f"{r['first_location']} ({r['first_polar_cap_share']:.2f}) "
                   f"{r['wall_s']:.0f}s", flush=True)
-            tmp = args.out + ".tmp"
-            with open(tmp, "w") as fh:
-                json.dump({"rows": rows}, fh, indent=1)
-            os.replace(tmp, args.out)
+            write_rows(args.out, rows)
     print(table(rows))
     plot(rows, args.figure)
 
