@@ -187,6 +187,13 @@ class Continuation:
             for v in res.vectors:
                 v.destroy()
 
+    def factor_at(self, point: Point) -> None:
+        """Make the factorisation in hand that of ``J`` at ``point``."""
+        if self.factored is not point:
+            self.problem.jacobian(point.w, point.mu, self.J)
+            self.solver.factor(self.J)
+            self.factored = point
+
     def eigenvalues(self, nev: int, tol: float | None = None):
         """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point."""
         self.n_eigensolves += 1

@@ -13,7 +13,9 @@ an exact indicator -- the sign of ``t_mu`` for folds, the inertia count for
 branch points -- while the secant steps use a smooth test function --
 ``t_mu`` itself, or the eigenvalue of ``J x = lam B x`` nearest 0.  It stops
 when the parameter varies by less than ``locate_tol * mu_scale`` across the
-bracket (first-order bound ``width * max|t_mu|``).
+bracket (first-order bound ``width * max|t_mu|``).  The scale is the problem's
+``mu_scale`` rather than ``|mu|``: under volume control ``|V| ~ V0`` would be
+far too loose a reference for changes of order ``V0 h / R``.
 
 Eigenvalues of a nearly degenerate cluster cross zero close together.
 Crossings within ``cluster_tol * mu_scale`` of the first form one
@@ -58,20 +60,11 @@ def detect_events(cont, a: Point, b: Point, branch: Branch) -> list[Event]:
     return events
 
 
-def _scale(cont, mu: float) -> float:
-    """The parameter's reference scale ``mu_scale`` (for shells ``p_ci``, or
-    ``V0 h / R`` under volume control, where ``|V| ~ V0`` would be far too loose)."""
-    return cont.ms
-
-
 def _nearest_eig(cont, p: Point) -> float:
     """Eigenvalue nearest 0 at ``p`` (refactorising ``J`` there if needed)."""
     if len(p.eigenvalues):
         return float(p.eigenvalues[np.argmin(np.abs(p.eigenvalues))])
-    if cont.factored is not p:
-        cont.problem.jacobian(p.w, p.mu, cont.J)
-        cont.solver.factor(cont.J)
-        cont.factored = p
+    cont.factor_at(p)
     vals = cont.eigenvalues(1).values
     return float(vals[0]) if len(vals) else math.nan
 
@@ -104,7 +97,7 @@ def _locate(cont, a: Point, b: Point, kind: str) -> tuple[Point, bool]:
     located = False
     tried: list[Point] = []
     for _ in range(o.locate_max_it):
-        if (hi - lo) * max(abs(p_lo.tmu), abs(p_hi.tmu)) <= o.locate_tol * _scale(cont, p_hi.mu):
+        if (hi - lo) * max(abs(p_lo.tmu), abs(p_hi.tmu)) <= o.locate_tol * cont.ms:
             located = True
             break
         width = hi - lo
@@ -151,7 +144,7 @@ def _locate_branch_point(cont, a: Point, b: Point) -> tuple[Event, Point | None]
     p, located = _locate(cont, a, b, "branch_point")
     sigma_p = p.arclength - a.arclength
     sigma_b = b.arclength - a.arclength
-    dsig = o.cluster_tol * _scale(cont, p.mu) / max(abs(p.tmu), 1e-300)
+    dsig = o.cluster_tol * cont.ms / max(abs(p.tmu), 1e-300)
     window = None
     n_end = b.n_negative
     if sigma_p + dsig < sigma_b:
@@ -177,11 +170,7 @@ def _copy_point(p: Point) -> Point:
 
 def _attach_modes(cont, ev: Event) -> None:
     """Eigenpairs of the tangent nearest 0 at the event point."""
-    p = ev.point
-    if cont.factored is not p:
-        cont.problem.jacobian(p.w, p.mu, cont.J)
-        cont.solver.factor(cont.J)
-        cont.factored = p
+    cont.factor_at(ev.point)
     res = cont.eigenvalues(max(ev.multiplicity, 1) + cont.opts.n_event_modes)
     order = np.argsort(np.abs(res.values), kind="stable")
     ev.eigenvalues = np.asarray(res.values)[order]

@@ -283,23 +283,16 @@ class _Progress:
 
 
 def cmd_diagram(args) -> int:
-    from .diagram import plot_diagram
+    from .diagram import check_axes, default_x, plot_diagram
 
     _check_output(args.output, os.path.splitext(args.output)[1] or ".png")
     if os.path.splitext(args.output)[1] not in (".png", ".pdf", ".svg"):
         raise InputError(f"figure {args.output!r} must end in .png, .pdf or .svg")
-    from .diagram import diagram_variables
-
     ds = _load(args.file)
     if "n_negative" not in ds or "step" not in ds.dims:
         raise InputError(f"{args.file!r} is not a run Dataset (written by pshell run)")
-    from .diagram import default_x
-
     args.x = args.x or default_x(ds)
-    for name in (args.x, args.y):
-        if name not in diagram_variables(ds):
-            raise InputError(f"{name!r} is not a per-step variable of the run (allowed: "
-                             f"{', '.join(sorted(diagram_variables(ds)))})")
+    check_axes(ds, args.x, args.y)  # on every rank: only rank 0 draws
     if _rank() == 0:
         plot_diagram(ds, args.output, x=args.x, y=args.y)
     _say(f"wrote {args.output}")

@@ -30,6 +30,15 @@ def diagram_variables(ds) -> list[str]:
     return [k for k, v in ds.variables.items() if v.dims == ("step",)]
 
 
+def check_axes(ds, x: str, y: str) -> None:
+    """Raise InputError unless ``x`` and ``y`` are per-step variables of ``ds``."""
+    allowed = diagram_variables(ds)
+    for name in (x, y):
+        if name not in allowed:
+            raise InputError(f"{name!r} is not a per-step variable of the run (allowed: "
+                             f"{', '.join(sorted(allowed))})")
+
+
 def plot_diagram(ds, path: str, x: str | None = None, y: str = "pressure_over_pci",
                  title: str | None = None) -> None:
     """Draw the bifurcation diagram of ``ds`` into ``path`` (atomically)."""
@@ -41,11 +50,7 @@ def plot_diagram(ds, path: str, x: str | None = None, y: str = "pressure_over_pc
     from .io import atomic_path
 
     x = x or default_x(ds)
-    allowed = diagram_variables(ds)
-    for name in (x, y):
-        if name not in allowed:
-            raise InputError(f"{name!r} is not a per-step variable of the run (allowed: "
-                             f"{', '.join(sorted(allowed))})")
+    check_axes(ds, x, y)
     xv, yv = ds[x].values, ds[y].values
     stable = ds["n_negative"].values == 0
     n_events = ds.sizes.get("event", 0)
