@@ -1,4 +1,4 @@
-"""Command line: ``pshell run | diagram | solve | buckle | info | demo``.
+"""Command line: ``pshell run | diagram | sweep | plot-pc | solve | buckle | info | demo``.
 
 Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
@@ -141,6 +141,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-step variable on the y axis (default pressure_over_pci)")
     p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
     p.set_defaults(func=cmd_diagram)
+    p = sub.add_parser("sweep", help="run or resume a sweep of runs (one mpiexec for all)")
+    p.add_argument("spec", help="sweep TOML: base = \"run.toml\" and [axes] mapping "
+                                "section.key to lists (see pshell.sweep)")
+    p.add_argument("--ranks-per-run", type=int, default=1, metavar="K",
+                   help="ranks of each run; the ranks form size/K groups running points "
+                        "side by side (default 1)")
+    p.add_argument("--resume", action="store_true",
+                   help="run only the points that are missing or failed")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: beside SPEC, named after it)")
+    p.add_argument("--part", default=None, metavar="I/N",
+                   help="run only the points with index I mod N (Slurm job arrays)")
+    p.add_argument("--merge-only", action="store_true",
+                   help="run nothing; merge the point files into OUT/sweep.nc")
+    p.add_argument("--no-progress", action="store_true", help="no progress display")
+    p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("plot-pc", help="critical pressure against lam and R/h of a sweep")
+    p.add_argument("files", nargs="+", help="merged sweep Dataset(s) (OUT/sweep.nc); "
+                                            "several are combined over the same axes")
+    p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
+    p.add_argument("--sel", action="append", default=[], metavar="DIM=VALUE",
+                   help="pick one value of another sweep axis (repeatable)")
+    p.set_defaults(func=cmd_plot_pc)
     p = sub.add_parser("info", help="summarise a result file")
     p.add_argument("file")
     p.set_defaults(func=cmd_info)
@@ -325,9 +348,117 @@ def format_solve(ds) -> str:
     return "\n".join(lines)
 
 
+def cmd_sweep(args) -> int:
+    from petsc4py import PETSc
+
+    from .sweep import load_sweep, parse_part
+    from .sweep_merge import format_sweep, write_merged
+    from .sweep_run import run_sweep
+
+    spec = load_sweep(args.spec)
+    part = parse_part(args.part)
+    out = args.out or spec.default_out()
+    if args.merge_only:
+        if _rank() == 0:
+            if not os.path.isdir(out):
+                raise InputError(f"output folder {out!r} does not exist")
+            ds = write_merged(spec, out)
+            _say(format_sweep(ds))
+        _say(f"wrote {os.path.join(out, 'sweep.nc')}")
+        return 0
+    progress = None if args.no_progress else _SweepProgress()
+    try:
+        ds = run_sweep(spec, PETSc.COMM_WORLD, out, ranks_per_run=args.ranks_per_run,
+                       resume=args.resume, part=part, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    failed = None
+    if ds is not None:
+        _say(format_sweep(ds))
+        _say(f"wrote {os.path.join(out, 'sweep.nc')}")
+        mine = ds.status.values.reshape(-1)[part[0]::part[1]]
+        failed = int((mine == 2).sum())
+    from mpi4py import MPI
+
+    failed = MPI.COMM_WORLD.bcast(failed, root=0)
+    if failed:
+        _say(f"pshell: {failed} point(s) failed (errors in pshell info {out}/sweep.nc); "
+             f"--resume runs them again", file=sys.stderr)
+        return EXIT_SOLVE
+    return 0
+
+
+class _SweepProgress:
+    """Sweep progress on rank 0: a bar on a terminal, one line per change otherwise."""
+
+    def __init__(self):
+        self.tty = sys.stderr.isatty()
+        self.bar, self.last = None, None
+
+    def __call__(self, s) -> None:
+        eta = "?" if s.eta_s != s.eta_s else _hms(s.eta_s)
+        text = (f"done {s.done}, running {s.running}, failed {s.failed}, remaining "
+                f"{s.remaining} (of {s.total}; {s.skipped} done before), ETA {eta}")
+        if not self.tty:
+            key = (s.done, s.failed, s.running)
+            if key != self.last:
+                print(f"[{_hms(s.elapsed_s)}] {text}", file=sys.stderr, flush=True)
+            self.last = key
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=s.total - s.skipped, unit="run", file=sys.stderr,
+                            dynamic_ncols=True,
+                            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}] "
+                                       "{postfix}")
+        self.bar.n = s.done + s.failed
+        self.bar.set_postfix_str(text, refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _hms(seconds: float) -> str:
+    m, sec = divmod(int(round(seconds)), 60)
+    return f"{m // 60}:{m % 60:02d}:{sec:02d}"
+
+
+def cmd_plot_pc(args) -> int:
+    from .pc_plot import plot_pc, select
+
+    _check_output(args.output, os.path.splitext(args.output)[1] or ".png")
+    if os.path.splitext(args.output)[1] not in (".png", ".pdf", ".svg"):
+        raise InputError(f"figure {args.output!r} must end in .png, .pdf or .svg")
+    from .sweep_merge import combine_sweeps, is_sweep
+
+    parts = []
+    for path in args.files:
+        part = _load(path)
+        if not is_sweep(part):
+            raise InputError(f"{path!r} is not a merged sweep (OUT/sweep.nc of pshell sweep)")
+        parts.append(part)
+    try:
+        ds = combine_sweeps(parts)
+    except ValueError as exc:
+        raise InputError(str(exc).splitlines()[0]) from None
+    ds = select(ds, args.sel)
+    if _rank() == 0:
+        plot_pc(ds, args.output)
+    _say(f"wrote {args.output}")
+    return 0
+
+
 def cmd_info(args) -> int:
+    from .sweep_merge import format_sweep, is_sweep
+
     ds = _load(args.file)
-    if "n_negative" in ds and "step" in ds.dims:
+    if is_sweep(ds):
+        _say(format_sweep(ds))
+    elif "n_negative" in ds and "step" in ds.dims:
         from .run_job import format_run
 
         _say(format_run(ds))

@@ -70,7 +70,7 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
         raise SolveError("the unloaded state did not converge (first point of the path)")
     events = _event_modes(model, problem, branch, cfg)
     event_shapes = [(k, limit_points(model, problem.asm.local_displacement(e.point.w)))
-                    for k, e in enumerate(branch.events)]
+                    for k, e in enumerate(branch.events) if cfg.shapes != "none"]
     ref = limit_points(model, zero)
     cont.destroy()
     wall = time.perf_counter() - t0

@@ -1,0 +1,256 @@
+"""Running a sweep: one communicator split into groups of K ranks, one file per point.
+
+``run_sweep`` is collective over the communicator it is given (one
+``mpiexec`` for the whole sweep).  Its ranks are split into ``G = size / K``
+groups of ``K`` consecutive ranks; the points still to run are listed in
+their fixed order and group ``g`` takes points ``g, g + G, g + 2G, ...`` of
+that list, so the assignment is a pure function of the spec, the files
+already present and ``K`` (no queue, no coordinator).  A Slurm job array runs
+the same spec with ``--part I/N``: task ``I`` owns the points whose index is
+``I`` modulo ``N``.
+
+Each point's result is written by its group's first rank to
+``OUT/points/<slug>.nc`` atomically (the run Dataset of ``pshell run`` plus
+``sweep_*`` attributes; ParaView shapes beside it as ``output.shapes``
+asks).  A point that raises is recorded as a small Dataset with
+``sweep_status = "failed"`` and the error message; the other points go on.
+With ``resume``, points whose file holds ``done`` for the same config hash
+are skipped, everything else runs again; the final merged Dataset is the
+same as that of an uninterrupted sweep (apart from wall times).
+
+Limitation: a point that fails on only some ranks of its group while the
+others wait in a collective call cannot be recovered from inside MPI; the
+sweep then hangs or aborts and ``--resume`` starts again after it.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .sweep import SweepPoint, SweepSpec
+
+log = logging.getLogger(__name__)
+
+POINTS = "points"
+RUNNING = ".running"
+MERGED = "sweep.nc"
+
+
+def point_path(out: str, point: SweepPoint) -> str:
+    """The result file of ``point`` in the output folder ``out``."""
+    return os.path.join(out, POINTS, point.slug + ".nc")
+
+
+def point_status(out: str, point: SweepPoint) -> str:
+    """``"done"``, ``"failed"`` or ``"missing"`` (no file, or one for another config)."""
+    path = point_path(out, point)
+    if not os.path.exists(path):
+        return "missing"
+    attrs = read_attrs(path)
+    if attrs is None or attrs.get("sweep_config_hash") != point.config_hash:
+        return "missing"
+    return str(attrs.get("sweep_status", "missing"))
+
+
+def read_attrs(path: str) -> dict | None:
+    """The global attributes of a netCDF file (``None`` if unreadable)."""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path) as nc:
+            return {k: nc.getncattr(k) for k in nc.ncattrs()}
+    except OSError:
+        return None
+
+
+@dataclass(frozen=True)
+class SweepProgress:
+    """What rank 0 knows of the sweep: counts of this session's points and the ETA."""
+
+    total: int  # points of the spec (this part)
+    skipped: int  # already done before this session
+    done: int
+    failed: int
+    running: int
+    remaining: int  # not started yet
+    elapsed_s: float
+    eta_s: float  # nan until a point has finished
+
+
+class _Monitor:
+    """Counts finished and running points from the files (rank 0 only, throttled)."""
+
+    def __init__(self, out, todo, total, skipped, callback, interval=2.0):
+        self.out, self.todo, self.total, self.skipped = out, todo, total, skipped
+        self.callback, self.interval = callback, interval
+        self.t0 = time.perf_counter()
+        self.last = -np.inf
+        self.finished: dict[str, str] = {}
+
+    def poll(self, force: bool = False) -> SweepProgress | None:
+        now = time.perf_counter()
+        if self.callback is None or (not force and now - self.last < self.interval):
+            return None
+        self.last = now
+        for p in self.todo:
+            if p.slug not in self.finished and os.path.exists(point_path(self.out, p)):
+                self.finished[p.slug] = point_status(self.out, p)
+        running = sum(1 for p in self.todo if p.slug not in self.finished
+                      and os.path.exists(os.path.join(self.out, RUNNING, p.slug)))
+        n_fin = len(self.finished)
+        failed = sum(1 for s in self.finished.values() if s != "done")
+        remaining = len(self.todo) - n_fin - running
+        elapsed = now - self.t0
+        eta = elapsed / n_fin * (len(self.todo) - n_fin) if n_fin else float("nan")
+        state = SweepProgress(total=self.total, skipped=self.skipped, done=n_fin - failed,
+                              failed=failed, running=running, remaining=remaining,
+                              elapsed_s=elapsed, eta_s=eta)
+        self.callback(state)
+        return state
+
+
+def _prepare(spec: SweepSpec, out: str, resume: bool, part: tuple[int, int]):
+    """Rank 0: the points to run (or an error message)."""
+    mine = [p for p in spec.points if p.index % part[1] == part[0]]
+    status = {p.slug: point_status(out, p) for p in mine}
+    if not resume:
+        present = sorted(glob.glob(os.path.join(out, POINTS, "*.nc")))
+        if present:
+            return None, (f"output folder {out!r} already holds {len(present)} point "
+                          f"file(s); add --resume to finish that sweep, or choose another "
+                          f"--out")
+    todo = [p for p in mine if status[p.slug] != "done"]
+    os.makedirs(os.path.join(out, POINTS), exist_ok=True)
+    os.makedirs(os.path.join(out, RUNNING), exist_ok=True)
+    if part[1] == 1:  # temporary files of a killed run (with parts, others may be writing)
+        for path in glob.glob(os.path.join(out, POINTS, ".tmp-*")):
+            os.unlink(path)
+    for p in todo:  # a stale failure record or running mark of a point run again
+        for path in (point_path(out, p), os.path.join(out, RUNNING, p.slug)):
+            if os.path.exists(path):
+                os.unlink(path)
+    return [p.index for p in todo], len(mine) - len(todo)
+
+
+def _failure(point: SweepPoint, spec: SweepSpec, error: str, wall: float, n_ranks: int):
+    import xarray as xr
+
+    from .io import provenance
+
+    return xr.Dataset(attrs={**_point_attrs(point, spec, "failed"), "error": error,
+                             "wall_time_s": wall, "n_ranks": n_ranks, **provenance()})
+
+
+def _point_attrs(point: SweepPoint, spec: SweepSpec, status: str) -> dict:
+    where = {a.key: v for a, v in zip(spec.axes, point.values, strict=True)}
+    return {"sweep_status": status, "sweep_config_hash": point.config_hash,
+            "sweep_index": point.index, "sweep_slug": point.slug, "sweep_spec": spec.path,
+            "sweep_point": json.dumps(where)}
+
+
+def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callback) -> str:
+    """Run one point on ``group`` (mpi4py communicator); its status."""
+    from petsc4py import PETSc
+
+    from .io import write_run
+    from .run_job import run_continuation
+
+    mark = os.path.join(out, RUNNING, point.slug)
+    if group.rank == 0:
+        open(mark, "w").close()
+    t0 = time.perf_counter()
+    error, ds, shapes = None, None, None
+    try:
+        ds, shapes = run_continuation(point.config, PETSc.Comm(group), progress=step_callback)
+    except Exception as exc:  # a failed point is recorded; the sweep goes on
+        log.debug("point %s failed", point.slug, exc_info=True)
+        error = f"{type(exc).__name__}: {exc}".splitlines()[0]
+    errors = [e for e in group.allgather(error) if e]
+    status = "failed" if errors else "done"
+    if group.rank == 0:
+        path = point_path(out, point)
+        if errors:
+            log.warning("point %s failed: %s", point.slug, errors[0])
+            from .io import atomic_path
+
+            with atomic_path(path) as tmp:
+                _failure(point, spec, errors[0], time.perf_counter() - t0,
+                         group.size).to_netcdf(tmp, engine="netcdf4")
+        else:
+            ds.attrs.update(_point_attrs(point, spec, "done"))
+            write_run(ds, path, shapes)
+        os.unlink(mark)
+    return status
+
+
+def run_sweep(spec: SweepSpec, comm, out: str, ranks_per_run: int = 1, resume: bool = False,
+              part: tuple[int, int] = (0, 1), progress=None):
+    """Run (or resume) the sweep on ``comm`` (PETSc or mpi4py communicator).
+
+    Parameters
+    ----------
+    spec : the validated sweep.
+    out : output folder (created); points go to ``out/points``.
+    ranks_per_run : K, the ranks of each run; ``comm.size`` must be a multiple of K.
+    resume : run only points that are missing or failed (else the folder must hold
+        no point files).
+    part : ``(I, N)``: run only the points with index ``I`` mod ``N`` (job arrays).
+    progress : called on rank 0 with a :class:`SweepProgress` every few seconds.
+
+    Returns
+    -------
+    On rank 0 the merged Dataset (also written to ``out/sweep.nc``), else ``None``.
+    """
+    from .sweep_merge import write_merged
+
+    mpi = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+    if ranks_per_run < 1 or mpi.size % ranks_per_run:
+        raise InputError(f"--ranks-per-run must divide the number of ranks ({mpi.size}), "
+                         f"got {ranks_per_run}")
+    todo, info = None, None
+    if mpi.rank == 0:
+        try:
+            todo, info = _prepare(spec, out, resume, part)
+        except OSError as exc:
+            todo, info = None, f"output folder {out!r} cannot be used ({exc.strerror})"
+    todo, info = mpi.bcast((todo, info), root=0)
+    if todo is None:
+        raise InputError(info)
+    n_groups = mpi.size // ranks_per_run
+    color = mpi.rank // ranks_per_run
+    group = mpi.Split(color, mpi.rank)
+    points = [spec.points[i] for i in todo]
+    monitor = None
+    if mpi.rank == 0:
+        total = sum(1 for p in spec.points if p.index % part[1] == part[0])
+        monitor = _Monitor(out, points, total, info, progress)
+        monitor.poll(force=True)
+
+    def on_step(_point, _branch):
+        if monitor is not None:
+            monitor.poll()
+
+    try:
+        for point in points[color::n_groups]:
+            _run_point(point, spec, out, group, on_step)
+            on_step(None, None)
+    finally:
+        group.Free()
+    req = mpi.Ibarrier()
+    while not req.Test():
+        if monitor is not None:
+            monitor.poll()
+        time.sleep(0.2)
+    ds = None
+    if mpi.rank == 0:
+        monitor.poll(force=True)
+        ds = write_merged(spec, out)
+    return ds
