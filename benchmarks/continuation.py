@@ -19,35 +19,11 @@ import sys
 import time
 
 import petsc4py
+from _floor import one_factorization
 from _results import machine_meta, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-
-
-def one_factorization(level: int, slenderness: float) -> float:
-    from mpi4py import MPI
-    from petsc4py import PETSc
-
-    from pshell.model import build_model
-    from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
-    from pshell.problems import PressureControl
-    from stability.inertia import Factorization
-
-    model = build_model(ShellOptions(slenderness=slenderness), MeshOptions(level=level),
-                        ImperfectionOptions(sigma=0.001), PETSc.COMM_WORLD)
-    prob = PressureControl(model)
-    J = prob.create_matrix()
-    prob.jacobian(prob.create_vec(), 0.0, J)
-    best = float("inf")
-    for _ in range(2):
-        MPI.COMM_WORLD.Barrier()
-        t0 = time.perf_counter()
-        f = Factorization(J, prefix="bench_")
-        MPI.COMM_WORLD.Barrier()
-        best = min(best, MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX))
-        f.destroy()
-    return best
 
 
 def main() -> None:

@@ -14,7 +14,8 @@ coordinate's ``config_key`` attribute) and per point:
                     ended without one; "" unless done)
 ``critical_degree``, ``critical_multiplicity``  of the critical mode (-1 unless done)
 ``critical_dV_over_V0``  volume change at the first event
-``n_steps``, ``wall_time_s``, ``n_ranks``  cost of the run
+``n_steps``, ``wall_time_s``, ``n_ranks``, ``n_dofs``, ``n_newton_iterations``,
+``n_factorizations``  cost of the run
 ``error``           message of a failed point
 
 Missing and failed points stay in the Dataset with NaN results: nothing is
@@ -35,7 +36,11 @@ STATUS = ("missing", "done", "failed")
 
 _FLOAT = {"p_c": "E", "p_c_over_pci": "1", "p_c_over_pc_stiff": "1",
           "critical_dV_over_V0": "1", "wall_time_s": "s"}
-_INT = ("critical_degree", "critical_multiplicity", "n_steps", "n_ranks", "n_dofs")
+_INT = ("critical_degree", "critical_multiplicity", "n_steps", "n_ranks", "n_dofs",
+        "n_newton_iterations", "n_factorizations")
+#: where a variable's value lives in a point file's attributes, when not under its name
+_ATTR = {"n_newton_iterations": "stats_newton_iterations",
+         "n_factorizations": "stats_factorizations"}
 _LONG = {
     "p_c": "critical pressure: pressure of the first event",
     "p_c_over_pci": "critical pressure / classical isotropic buckling pressure p_ci",
@@ -50,6 +55,8 @@ _LONG = {
     "wall_time_s": "wall time of the run",
     "n_ranks": "MPI ranks of the run",
     "n_dofs": "degrees of freedom of the model",
+    "n_newton_iterations": "Newton iterations of the run",
+    "n_factorizations": "MUMPS factorisations of the run",
     "event_kind": "kind of the first event (fold, branch_point; none: no event)",
     "error": "error message of a failed run",
 }
@@ -87,7 +94,7 @@ def merge_sweep(spec: SweepSpec, out: str):
         for k in _FLOAT:
             floats[k][p.index] = float(a.get(k, np.nan))
         for k in _INT:
-            ints[k][p.index] = int(a.get(k, -1))
+            ints[k][p.index] = int(a.get(_ATTR.get(k, k), -1))
         kind[p.index] = str(a.get("critical_kind", "none"))
     dims = [a.name for a in spec.axes]
     coords = {a.name: (a.name, np.array(a.values),
