@@ -40,6 +40,7 @@ bench: setup
 	$(PY) benchmarks/assembly.py
 	$(MPIEXEC) $(PY) benchmarks/assembly.py
 	$(MPIEXEC) $(PY) benchmarks/continuation.py --levels 5
+	$(PY) benchmarks/sweep.py
 
 lint: setup
 	$(PY) -m ruff --version >/dev/null 2>&1 || PIP_CONSTRAINT=$(VENV)/constraints.txt $(PY) -m pip install -q ruff

@@ -40,7 +40,8 @@ def select(ds, selections: list[str]):
         if not match:
             raise InputError(f"--sel {dim}={raw}: no such value (have "
                              f"{', '.join(str(c) for c in coord)})")
-        ds = ds.isel({dim: match[0]}, drop=True)
+        # an axis the figure draws keeps its dimension, with one value
+        ds = ds.isel({dim: match[:1] if dim in PLOT_DIMS else match[0]}, drop=True)
     config = json.loads(ds.attrs.get("config", "{}"))
     for dim, section in (("lam", "shell"), ("slenderness", "shell")):
         if dim not in ds.status.dims:

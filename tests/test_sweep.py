@@ -210,3 +210,20 @@ def test_groups_of_two_ranks_equal_one_rank_runs(tmp_path):
     assert mpi.bcast(ok, root=0)
     with pytest.raises(InputError, match="--ranks-per-run"):
         run_sweep(spec, PETSc.COMM_WORLD, str(folder / "k3"), ranks_per_run=3)
+
+
+def test_parts_of_a_job_array_complete_each_other(tmp_path):
+    spec = ('[axes]\n"imperfection.seed" = [0, 1, 2]\n[set]\n"mesh.level" = 1\n'
+            '"output.shapes" = "none"\n"continuation.max_steps" = 3\n'
+            '"imperfection.sigma" = 0.01\n')
+    path = _write(tmp_path, spec=spec, name="parts.toml")
+    r = _pshell(["sweep", str(path), "--part", "1/2", "--no-progress"])
+    assert r.returncode == 0, r.stderr
+    ds = xr.load_dataset(tmp_path / "parts" / "sweep.nc")
+    assert list(ds.status.values) == [0, 1, 0]  # task 1 of 2 owns index 1 only
+    r = _pshell(["sweep", str(path), "--part", "0/2", "--resume", "--no-progress"])
+    assert r.returncode == 0, r.stderr
+    ds = xr.load_dataset(tmp_path / "parts" / "sweep.nc")
+    assert list(ds.status.values) == [1, 1, 1] and (ds.n_steps.values == 3).all()
+    r = _pshell(["sweep", str(path), "--part", "2/2"])
+    assert r.returncode == 2 and "--part must be I/N" in r.stderr
