@@ -35,8 +35,11 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 
 
 def _mpiexec(n: int, args: list[str]) -> subprocess.CompletedProcess:
-    return subprocess.run(["mpiexec", "-n", str(n), sys.executable, *args], env=ENV, cwd=ROOT,
-                          capture_output=True, text=True, check=True)
+    r = subprocess.run(["mpiexec", "-n", str(n), sys.executable, *args], env=ENV, cwd=ROOT,
+                       capture_output=True, text=True)
+    if r.returncode not in (0, 3):  # 3: a sweep with failed points (reported below)
+        raise SystemExit(f"{' '.join(args)} failed ({r.returncode}): {r.stderr[-2000:]}")
+    return r
 
 
 def main() -> None:
@@ -70,6 +73,7 @@ def main() -> None:
         finally:
             shutil.rmtree(folder)
         n = int(ds.attrs["n_done"])
+        ds = ds.where(ds.status == 1)  # means over finished runs only
         per_run = float(ds.wall_time_s.mean())
         row = {"runs_at_once": args.np // k, "ranks_per_run": k, "n_runs": n, "wall_s": wall,
                "runs_per_hour": 3600 * n / wall, "run_wall_s": per_run,
@@ -78,6 +82,8 @@ def main() -> None:
                "run_over_factorizations": per_run / (float(ds.n_factorizations.mean())
                                                      * t_fact),
                "p_c_over_pci": ds.p_c_over_pci.values.ravel().tolist()}
+        if n < len(spec.points):
+            print(f"warning: {len(spec.points) - n} run(s) did not finish", file=sys.stderr)
         rows.append(row)
         print(f"{row['runs_at_once']:>5} x {k:<4}  {wall:7.1f} {row['runs_per_hour']:7.1f} "
               f"{per_run:6.1f} {row['factorizations_per_run']:8.1f} {t_fact:8.3f} "

@@ -4,10 +4,14 @@
 # RANKS_PER_RUN; tasks share the output folder (one file per point, written
 # atomically), so any task can be re-submitted and only resumes what is missing.
 #
-#   sbatch --array=0-24 --ntasks=8 --export=ALL,SPEC=jobs/full.toml jobs/slurm_sweep.sbatch
+#   sbatch --array=0-24 --ntasks=8 --export=ALL,SPEC=jobs/full.toml,PARTS=25 \
+#       jobs/slurm_sweep.sbatch
 #
-# or jobs/submit_slurm.sh, which also queues the final merge. 175 points of full.toml
-# over 25 tasks x 8 ranks: 7 points per task, 1 per rank (~5 min each at level 5).
+# or jobs/submit_slurm.sh, which also queues the final merge. PARTS is the number of
+# parts the points are dealt into (default: highest array index + 1); keep it when
+# re-submitting some tasks only (--array=3,17). Tasks do not merge; the merge job
+# (pshell sweep SPEC --merge-only) does. 175 points of full.toml over 25 tasks x 8 ranks:
+# 7 points per task, at most one per rank.
 #SBATCH --job-name=pshell-sweep
 #SBATCH --ntasks=8
 #SBATCH --cpus-per-task=1
@@ -18,7 +22,10 @@ set -euo pipefail
 SPEC="${SPEC:?set SPEC to the sweep spec}"
 K="${RANKS_PER_RUN:-1}"
 PSHELL="${PSHELL:-pshell}"
+PARTS="${PARTS:-$((SLURM_ARRAY_TASK_MAX + 1))}"
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
-# --resume: tasks run concurrently into one folder; a task only skips what is done
+# result files are read while other tasks write theirs: no HDF5 locks on NFS/Lustre
+export HDF5_USE_FILE_LOCKING=FALSE
+# --resume: a re-submitted task skips what is done
 srun "$PSHELL" sweep "$SPEC" --ranks-per-run "$K" --resume \
-    --part "${SLURM_ARRAY_TASK_ID}/${SLURM_ARRAY_TASK_COUNT}" ${OUT:+--out "$OUT"}
+    --part "${SLURM_ARRAY_TASK_ID}/${PARTS}" ${OUT:+--out "$OUT"}

@@ -9,8 +9,9 @@ tasks="${2:-25}"
 ntasks="${3:-8}"
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 array=$(sbatch --parsable --array="0-$((tasks - 1))" --ntasks="$ntasks" \
-    --export=ALL,SPEC="$spec" "$here/slurm_sweep.sbatch")
+    --export=ALL,SPEC="$spec",PARTS="$tasks" "$here/slurm_sweep.sbatch")
+array="${array%%;*}"   # --parsable prints "id;cluster" on multi-cluster sites
 sbatch --dependency="afterany:${array}" --ntasks=1 --time=00:10:00 \
     --job-name=pshell-merge --output=pshell-merge-%j.log \
-    --wrap="${PSHELL:-pshell} sweep '$spec' --merge-only ${OUT:+--out '$OUT'}"
+    --wrap="HDF5_USE_FILE_LOCKING=FALSE ${PSHELL:-pshell} sweep '$spec' --merge-only ${OUT:+--out '$OUT'}"
 echo "submitted array $array ($tasks tasks x $ntasks ranks) and its merge"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 
@@ -368,23 +369,17 @@ def cmd_sweep(args) -> int:
         return 0
     progress = None if args.no_progress else _SweepProgress()
     try:
-        ds = run_sweep(spec, PETSc.COMM_WORLD, out, ranks_per_run=args.ranks_per_run,
-                       resume=args.resume, part=part, progress=progress)
+        ds, failed = run_sweep(spec, PETSc.COMM_WORLD, out, ranks_per_run=args.ranks_per_run,
+                               resume=args.resume, part=part, progress=progress)
     finally:
         if progress is not None:
             progress.close()
-    failed = None
     if ds is not None:
         _say(format_sweep(ds))
         _say(f"wrote {os.path.join(out, 'sweep.nc')}")
-        mine = ds.status.values.reshape(-1)[part[0]::part[1]]
-        failed = int((mine == 2).sum())
-    from mpi4py import MPI
-
-    failed = MPI.COMM_WORLD.bcast(failed, root=0)
     if failed:
-        _say(f"pshell: {failed} point(s) failed (errors in pshell info {out}/sweep.nc); "
-             f"--resume runs them again", file=sys.stderr)
+        _say(f"pshell: {failed} point(s) failed (their errors: pshell info "
+             f"{os.path.join(out, 'sweep.nc')}); --resume runs them again", file=sys.stderr)
         return EXIT_SOLVE
     return 0
 
@@ -397,7 +392,7 @@ class _SweepProgress:
         self.bar, self.last = None, None
 
     def __call__(self, s) -> None:
-        eta = "?" if s.eta_s != s.eta_s else _hms(s.eta_s)
+        eta = "?" if math.isnan(s.eta_s) else _hms(s.eta_s)
         text = (f"done {s.done}, running {s.running}, failed {s.failed}, remaining "
                 f"{s.remaining} (of {s.total}; {s.skipped} done before), ETA {eta}")
         if not self.tty:

@@ -12,7 +12,10 @@ A spec is a TOML file::
     [set]                      # optional: keys fixed for the whole sweep, on top of base
     "mesh.level" = 4
 
-Every point's config is built and validated (:func:`pshell.config.build_config`)
+Keys may be quoted (``"shell.lam" = ...``) or not (TOML then reads a nested table, which
+is flattened).  A relative ``mesh.path`` is relative to the base config's folder (the
+spec's without a base).  Every point's config is built and validated
+(:func:`pshell.config.build_config`)
 when the spec is read, so an unknown key, an empty axis, a repeated value or a
 value a run would reject ends the sweep before any point runs.  Axis values
 must be scalars (numbers, strings, booleans); list-valued keys such as
@@ -112,8 +115,27 @@ def _slug_part(value) -> str:
     return re.sub(r"[^A-Za-z0-9.+-]", "-", str(value))
 
 
+def _flatten(table, where: str) -> dict:
+    """``{"shell": {"lam": v}}`` (TOML's reading of an unquoted ``shell.lam = v``) and
+    ``{"shell.lam": v}`` both -> ``{"shell.lam": v}``."""
+    if not isinstance(table, dict):
+        raise InputError(f"{where} must be a table of 'section.key' = value entries")
+    flat = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            for sub, v in value.items():
+                if isinstance(v, dict):
+                    raise InputError(f"{where}: key {key}.{sub} is nested too deeply "
+                                     f"(allowed: 'section.key')")
+                flat[f"{key}.{sub}"] = v
+        else:
+            flat[key] = value
+    return flat
+
+
 def _axes(table, where: str) -> list[Axis]:
-    if not isinstance(table, dict) or not table:
+    table = _flatten(table, f"{where}: [axes]")
+    if not table:
         raise InputError(f"{where}: [axes] must be a table of at least one 'section.key' = "
                          f"[values] entry")
     axes = []
@@ -144,7 +166,23 @@ def _axes(table, where: str) -> list[Axis]:
 
 
 def load_sweep(path: str) -> SweepSpec:
-    """Read and validate a sweep spec and every point's config (raises InputError)."""
+    """Read and validate a sweep spec and every point's config.
+
+    Parameters
+    ----------
+    path : str
+        The spec's TOML file.
+
+    Returns
+    -------
+    SweepSpec
+        Axes, fixed keys and the points in C order of the product.
+
+    Raises
+    ------
+    InputError
+        With one line naming what was wrong and what is allowed.
+    """
     where = f"sweep spec {path!r}"
     spec = read_table(path)
     unknown = sorted(set(spec) - set(SPEC_KEYS))
@@ -161,12 +199,18 @@ def load_sweep(path: str) -> SweepSpec:
                              f"{spec['base']!r}")
         base_path = os.path.normpath(os.path.join(spec_dir, spec["base"]))
         base = read_table(base_path)
-    fixed_table = spec.get("set", {})
-    if not isinstance(fixed_table, dict):
-        raise InputError(f"{where}: set must be a table of 'section.key' = value entries")
+    fixed_table = _flatten(spec.get("set", {}), f"{where}: [set]")
     fixed = [(*_split_key(k, f"{where}: set"), v) for k, v in fixed_table.items()]
     axes = _axes(spec["axes"], where)
+    both = sorted(set(fixed_table) & {a.key for a in axes})
+    if both:
+        raise InputError(f"{where}: {both[0]!r} is both in [set] and in [axes] (give it once)")
     base_dir = os.path.dirname(base_path) if base_path else spec_dir
+    try:
+        build_config(base, fixed, base_dir=base_dir)
+    except InputError as exc:
+        raise InputError(f"{where}: base config{' ' + repr(base_path) if base_path else ''}"
+                         f" with [set]: {exc}") from None
     points = []
     for index, values in enumerate(itertools.product(*(a.values for a in axes))):
         overrides = fixed + [(*a.key.split("."), v) for a, v in zip(axes, values, strict=True)]

@@ -90,6 +90,8 @@ def merge_sweep(spec: SweepSpec, out: str):
             floats["wall_time_s"][p.index] = float(a.get("wall_time_s", np.nan))
             ints["n_ranks"][p.index] = int(a.get("n_ranks", -1))
             continue
+        if a.get("sweep_status") != "done":
+            continue
         status[p.index] = 1
         for k in _FLOAT:
             floats[k][p.index] = float(a.get(k, np.nan))
@@ -121,6 +123,7 @@ def merge_sweep(spec: SweepSpec, out: str):
     template = {sec: {k: ("<axis>" if f"{sec}.{k}" in {a.key for a in spec.axes} else v)
                       for k, v in keys.items()} for sec, keys in first.items()}
     attrs = {"Conventions": "CF-1.8", "title": f"pshell sweep {spec.name}",
+             "sweep_name": spec.name,
              "sweep_spec": spec.path, "sweep_base": spec.base_path,
              "sweep_spec_hash": spec.spec_hash,
              "sweep_axes": json.dumps([a.key for a in spec.axes]),
@@ -143,8 +146,19 @@ def write_merged(spec: SweepSpec, out: str):
 
 
 def combine_sweeps(datasets: list):
-    """One Dataset of several merged sweeps over the same axes (outer join): a point
-    that none of them holds is ``missing``; a point held by two must agree."""
+    """One Dataset of several merged sweeps over the same axes.
+
+    Parameters
+    ----------
+    datasets : list of xarray.Dataset
+        Merged sweeps (``sweep.nc``) with the same dimensions, any coordinate values.
+
+    Returns
+    -------
+    xarray.Dataset
+        On the union of the coordinates (outer join); each point is taken from the
+        first Dataset where it is done, else the first where it failed, else missing.
+    """
     import xarray as xr
 
     if len(datasets) == 1:
@@ -154,15 +168,20 @@ def combine_sweeps(datasets: list):
         raise ValueError(f"sweeps over different axes cannot be combined: {dims}")
     fill = {"status": 0, "event_kind": "", "error": ""}
     fill.update({k: -1 for k in _INT})
-    ds = xr.merge(datasets, join="outer", compat="no_conflicts", fill_value=fill,
-                  combine_attrs="drop_conflicts")
+    aligned = xr.align(*datasets, join="outer", fill_value=fill)
+    ds = aligned[0].copy()
+    for rank in (1, 2):  # done first, then failed
+        for other in aligned[1:]:
+            take = (other.status == rank) & (ds.status != 1) & (ds.status != rank)
+            for name in ds.data_vars:
+                ds[name] = xr.where(take, other[name], ds[name], keep_attrs=True)
     for k in ("status", *_INT):
         ds[k] = ds[k].astype(datasets[0][k].dtype)
     counts = {s: int((ds.status == k).sum()) for k, s in enumerate(STATUS)}
+    names = " + ".join(d.attrs.get("sweep_name", "?") for d in datasets)
     ds.attrs.update({"n_points": int(ds.status.size), "n_done": counts["done"],
                      "n_failed": counts["failed"], "n_missing": counts["missing"],
-                     "title": "pshell sweeps " + " + ".join(
-                         d.attrs.get("title", "")[len("pshell sweep "):] for d in datasets)})
+                     "sweep_name": names, "title": f"pshell sweeps {names}"})
     return ds
 
 
@@ -174,13 +193,14 @@ def format_sweep(ds) -> str:
     """Human summary of a merged sweep: counts, cost, and p_c over the seeds."""
     a = ds.attrs
     dims = list(ds["status"].dims)
-    lines = [f"sweep {a.get('title', '')[len('pshell sweep '):]}: "
+    lines = [f"sweep {a.get('sweep_name', '?')}: "
              + " x ".join(f"{d} ({ds.sizes[d]})" for d in dims)
              + f" = {a['n_points']} points",
              f"  done {a['n_done']}, failed {a['n_failed']}, missing {a['n_missing']}; "
-             f"run time {np.nansum(ds.wall_time_s.values):.0f} s in total "
-             f"({np.nanmean(ds.wall_time_s.values) if a['n_done'] else float('nan'):.1f} s "
-             f"per run)"]
+             f"run time {np.nansum(ds.wall_time_s.values):.0f} s in total, "
+             f"{_done_mean(ds, 'wall_time_s'):.1f} s per finished run "
+             f"({_done_mean(ds, 'n_steps'):.1f} steps, "
+             f"{_done_mean(ds, 'n_factorizations'):.0f} factorisations)"]
     group = [d for d in dims if d != "seed"]
     valid = (ds.status == 1) & np.isfinite(ds.p_c)
     lines.append("  " + " ".join(f"{d:>11}" for d in group)
@@ -211,6 +231,11 @@ def format_sweep(ds) -> str:
     if len(failed) > 10:
         lines.append(f"  ... and {len(failed) - 10} more failed points")
     return "\n".join(lines)
+
+
+def _done_mean(ds, name: str) -> float:
+    v = ds[name].values[ds.status.values == 1]
+    return float(v.mean()) if v.size else float("nan")
 
 
 def _fmt(v) -> str:

@@ -42,6 +42,8 @@ log = logging.getLogger(__name__)
 POINTS = "points"
 RUNNING = ".running"
 MERGED = "sweep.nc"
+#: a temporary file older than this (s) is left from a killed writer (a write takes < 1 s)
+STALE_TMP_S = 600.0
 
 
 def point_path(out: str, point: SweepPoint) -> str:
@@ -89,6 +91,7 @@ class _Monitor:
     """Counts finished and running points from the files (rank 0 only, throttled)."""
 
     def __init__(self, out, todo, total, skipped, callback, interval=2.0):
+        """``interval``: seconds between two looks at the files."""
         self.out, self.todo, self.total, self.skipped = out, todo, total, skipped
         self.callback, self.interval = callback, interval
         self.t0 = time.perf_counter()
@@ -96,17 +99,28 @@ class _Monitor:
         self.finished: dict[str, str] = {}
 
     def poll(self, force: bool = False) -> SweepProgress | None:
+        """Count and report (at most every ``interval`` s unless ``force``); a failure to
+        look or to report is logged, never raised into the run that called it."""
+        try:
+            return self._poll(force)
+        except Exception:
+            log.debug("progress poll failed", exc_info=True)
+            return None
+
+    def _poll(self, force: bool) -> SweepProgress | None:
         now = time.perf_counter()
         if self.callback is None or (not force and now - self.last < self.interval):
             return None
         self.last = now
         for p in self.todo:
             if p.slug not in self.finished and os.path.exists(point_path(self.out, p)):
-                self.finished[p.slug] = point_status(self.out, p)
+                status = point_status(self.out, p)
+                if status in ("done", "failed"):  # else unreadable for now: look again
+                    self.finished[p.slug] = status
         running = sum(1 for p in self.todo if p.slug not in self.finished
                       and os.path.exists(os.path.join(self.out, RUNNING, p.slug)))
         n_fin = len(self.finished)
-        failed = sum(1 for s in self.finished.values() if s != "done")
+        failed = sum(1 for s in self.finished.values() if s == "failed")
         remaining = len(self.todo) - n_fin - running
         elapsed = now - self.t0
         eta = elapsed / n_fin * (len(self.todo) - n_fin) if n_fin else float("nan")
@@ -122,16 +136,18 @@ def _prepare(spec: SweepSpec, out: str, resume: bool, part: tuple[int, int]):
     mine = [p for p in spec.points if p.index % part[1] == part[0]]
     status = {p.slug: point_status(out, p) for p in mine}
     if not resume:
-        present = sorted(glob.glob(os.path.join(out, POINTS, "*.nc")))
+        present = [p for p in mine if os.path.exists(point_path(out, p))]
         if present:
-            return None, (f"output folder {out!r} already holds {len(present)} point "
-                          f"file(s); add --resume to finish that sweep, or choose another "
-                          f"--out")
+            return None, (f"output folder {out!r} already holds {len(present)} of this "
+                          f"sweep's point file(s); add --resume to finish that sweep, or "
+                          f"choose another --out")
     todo = [p for p in mine if status[p.slug] != "done"]
     os.makedirs(os.path.join(out, POINTS), exist_ok=True)
     os.makedirs(os.path.join(out, RUNNING), exist_ok=True)
-    if part[1] == 1:  # temporary files of a killed run (with parts, others may be writing)
-        for path in glob.glob(os.path.join(out, POINTS, ".tmp-*")):
+    # temporary files of a killed run; young ones may belong to a concurrent array task
+    for path in glob.glob(os.path.join(out, POINTS, ".tmp-*")) + glob.glob(
+            os.path.join(out, ".tmp-*")):
+        if time.time() - os.path.getmtime(path) > STALE_TMP_S:
             os.unlink(path)
     for p in todo:  # a stale failure record or running mark of a point run again
         for path in (point_path(out, p), os.path.join(out, RUNNING, p.slug)):
@@ -165,7 +181,10 @@ def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callbac
 
     mark = os.path.join(out, RUNNING, point.slug)
     if group.rank == 0:
-        open(mark, "w").close()
+        try:
+            open(mark, "w").close()
+        except OSError:
+            log.debug("no running mark for %s", point.slug, exc_info=True)
     t0 = time.perf_counter()
     error, ds, shapes = None, None, None
     try:
@@ -175,39 +194,61 @@ def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callbac
         error = f"{type(exc).__name__}: {exc}".splitlines()[0]
     errors = [e for e in group.allgather(error) if e]
     status = "failed" if errors else "done"
-    if group.rank == 0:
+    if group.rank == 0:  # no collective call follows: a failure here must not escape
         path = point_path(out, point)
+        if not errors:
+            try:
+                ds.attrs.update(_point_attrs(point, spec, "done"))
+                write_run(ds, path, shapes)
+            except Exception as exc:
+                errors = [f"writing the result failed: {type(exc).__name__}: {exc}"]
+                status = "failed"
         if errors:
             log.warning("point %s failed: %s", point.slug, errors[0])
-            from .io import atomic_path
+            try:
+                from .io import atomic_path
 
-            with atomic_path(path) as tmp:
-                _failure(point, spec, errors[0], time.perf_counter() - t0,
-                         group.size).to_netcdf(tmp, engine="netcdf4")
-        else:
-            ds.attrs.update(_point_attrs(point, spec, "done"))
-            write_run(ds, path, shapes)
-        os.unlink(mark)
+                with atomic_path(path) as tmp:
+                    _failure(point, spec, errors[0], time.perf_counter() - t0,
+                             group.size).to_netcdf(tmp, engine="netcdf4")
+            except Exception:
+                log.warning("point %s: its failure could not be recorded", point.slug,
+                            exc_info=True)
+        if os.path.exists(mark):
+            os.unlink(mark)
     return status
 
 
 def run_sweep(spec: SweepSpec, comm, out: str, ranks_per_run: int = 1, resume: bool = False,
               part: tuple[int, int] = (0, 1), progress=None):
-    """Run (or resume) the sweep on ``comm`` (PETSc or mpi4py communicator).
+    """Run (or resume) the sweep; collective over ``comm``.
 
     Parameters
     ----------
-    spec : the validated sweep.
-    out : output folder (created); points go to ``out/points``.
-    ranks_per_run : K, the ranks of each run; ``comm.size`` must be a multiple of K.
-    resume : run only points that are missing or failed (else the folder must hold
-        no point files).
-    part : ``(I, N)``: run only the points with index ``I`` mod ``N`` (job arrays).
-    progress : called on rank 0 with a :class:`SweepProgress` every few seconds.
+    spec : SweepSpec
+        The validated sweep.
+    comm : petsc4py.PETSc.Comm or mpi4py.MPI.Comm
+        All ranks of the sweep.
+    out : str
+        Output folder (created); points go to ``out/points``.
+    ranks_per_run : int
+        K, the ranks of each run; ``comm.size`` must be a multiple of K.
+    resume : bool
+        Run only points that are missing, failed or computed for another config; else
+        the folder must hold none of this sweep's point files.
+    part : tuple of int
+        ``(I, N)``: run only the points with index ``I`` mod ``N`` (job arrays).  With
+        ``N > 1`` nothing is merged (the tasks would race; ``--merge-only`` does it).
+    progress : callable or None
+        Called on rank 0 with a :class:`SweepProgress`, at most every 2 s.
 
     Returns
     -------
-    On rank 0 the merged Dataset (also written to ``out/sweep.nc``), else ``None``.
+    dataset : xarray.Dataset or None
+        On rank 0 the merged Dataset (also written to ``out/sweep.nc``) when ``N = 1``;
+        else ``None``.
+    n_failed : int
+        Points of this session that did not end ``done`` (every rank).
     """
     from .sweep_merge import write_merged
 
@@ -221,6 +262,8 @@ def run_sweep(spec: SweepSpec, comm, out: str, ranks_per_run: int = 1, resume: b
             todo, info = _prepare(spec, out, resume, part)
         except OSError as exc:
             todo, info = None, f"output folder {out!r} cannot be used ({exc.strerror})"
+        except Exception as exc:  # every rank must hear of it, or the others wait forever
+            todo, info = None, f"output folder {out!r} cannot be used ({exc})"
     todo, info = mpi.bcast((todo, info), root=0)
     if todo is None:
         raise InputError(info)
@@ -249,8 +292,16 @@ def run_sweep(spec: SweepSpec, comm, out: str, ranks_per_run: int = 1, resume: b
         if monitor is not None:
             monitor.poll()
         time.sleep(0.2)
-    ds = None
+    ds, error, n_failed = None, None, 0
     if mpi.rank == 0:
         monitor.poll(force=True)
-        ds = write_merged(spec, out)
-    return ds
+        try:
+            n_failed = sum(1 for p in points if point_status(out, p) != "done")
+            if part[1] == 1:  # array tasks leave the merge to the --merge-only job
+                ds = write_merged(spec, out)
+        except Exception as exc:
+            error = f"merging {out!r} failed: {type(exc).__name__}: {exc}"
+    error, n_failed = mpi.bcast((error, n_failed), root=0)
+    if error:
+        raise OSError(error)
+    return ds, n_failed

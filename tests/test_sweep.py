@@ -69,6 +69,9 @@ def test_spec_product_order_and_names(tmp_path):
     assert len({p.config_hash for p in spec.points}) == 12
     assert spec.default_out() == str(tmp_path / "small")
     assert parse_part("3/10") == (3, 10)
+    unquoted = load_sweep(str(_write(tmp_path, spec="[axes]\nshell.lam = [1, 2]\n",
+                                     name="u.toml")))
+    assert [p.config.shell.lam for p in unquoted.points] == [1.0, 2.0]
     with pytest.raises(InputError, match="--part"):
         parse_part("10/10")
 
@@ -87,6 +90,8 @@ def test_spec_product_order_and_names(tmp_path):
     ('base = "nothere.toml"\n[axes]\n"shell.lam" = [1]\n', "does not exist"),
     ('bases = "base.toml"\n[axes]\n"shell.lam" = [1]\n', "unknown entry 'bases'"),
     ('[axes]\n"shell.lam" = [1]\n[set]\n"mesh.levl" = 3\n', "unknown key"),
+    ('[axes]\n"shell.lam" = [1]\n[set]\n"shell.lam" = 3\n', "both in \\[set\\] and"),
+    ('[axes]\n"shell.lam" = [1]\n[set]\n"mesh.level" = 11\n', "base config with \\[set\\]"),
 ])
 def test_bad_spec_rejected(tmp_path, spec, word):
     with pytest.raises(InputError, match=word):
@@ -199,8 +204,9 @@ def test_groups_of_two_ranks_equal_one_rank_runs(tmp_path):
             "[30, 50]", "[30]").replace("[0, 1]", "[3]"))
     mpi.Barrier()
     spec = load_sweep(str(folder / "small.toml"))
-    one = run_sweep(spec, PETSc.COMM_WORLD, str(folder / "k1"), ranks_per_run=1)
-    two = run_sweep(spec, PETSc.COMM_WORLD, str(folder / "k2"), ranks_per_run=2)
+    one, f1 = run_sweep(spec, PETSc.COMM_WORLD, str(folder / "k1"), ranks_per_run=1)
+    two, f2 = run_sweep(spec, PETSc.COMM_WORLD, str(folder / "k2"), ranks_per_run=2)
+    assert f1 == f2 == 0
     ok = None
     if mpi.rank == 0:
         ok = (list(one.n_ranks.values.ravel()) == [1, 1]
@@ -219,11 +225,20 @@ def test_parts_of_a_job_array_complete_each_other(tmp_path):
     path = _write(tmp_path, spec=spec, name="parts.toml")
     r = _pshell(["sweep", str(path), "--part", "1/2", "--no-progress"])
     assert r.returncode == 0, r.stderr
+    assert not (tmp_path / "parts" / "sweep.nc").exists()  # array tasks do not merge
+    assert _pshell(["sweep", str(path), "--merge-only"]).returncode == 0
     ds = xr.load_dataset(tmp_path / "parts" / "sweep.nc")
     assert list(ds.status.values) == [0, 1, 0]  # task 1 of 2 owns index 1 only
-    r = _pshell(["sweep", str(path), "--part", "0/2", "--resume", "--no-progress"])
+    partial = ds
+    r = _pshell(["sweep", str(path), "--part", "0/2", "--no-progress"])  # no --resume needed
     assert r.returncode == 0, r.stderr
+    assert _pshell(["sweep", str(path), "--merge-only"]).returncode == 0
     ds = xr.load_dataset(tmp_path / "parts" / "sweep.nc")
     assert list(ds.status.values) == [1, 1, 1] and (ds.n_steps.values == 3).all()
+    from pshell.sweep_merge import combine_sweeps
+
+    both = combine_sweeps([partial, ds.isel(seed=[0, 2])])  # done wins over missing
+    assert list(both.status.values) == [1, 1, 1] and both.attrs["n_done"] == 3
+    np.testing.assert_array_equal(both.p_c_over_pci.values, ds.p_c_over_pci.values)
     r = _pshell(["sweep", str(path), "--part", "2/2"])
     assert r.returncode == 2 and "--part must be I/N" in r.stderr
