@@ -78,23 +78,25 @@ def plot_pc(ds, path: str) -> None:
 
     lam = ds.lam.values.astype(float)
     rh = ds.slenderness.values.astype(float)
-    m_s, s_s, _ = seed_stats(ds, "p_c_over_pc_stiff")
+    m_s, s_s, n_s = seed_stats(ds, "p_c_over_pc_stiff")
+    n_s = n_s.transpose("slenderness", "lam").values if n_s.ndim == 2 else n_s.values
     m_p, s_p, _ = seed_stats(ds, "p_c")
     m_s, s_s = (a.transpose("slenderness", "lam").values for a in (m_s, s_s))
     m_p, s_p = (a.transpose("lam", "slenderness").values for a in (m_p, s_p))
-    n_seeds = ds.sizes.get("seed", 1)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
     colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(rh), 1)))
     for k, r in enumerate(rh):
         ok = np.isfinite(m_s[k])
+        seeds = int(np.max(n_s[k])) if ok.any() else 0
         ax1.errorbar(lam[ok], m_s[k][ok], yerr=np.nan_to_num(s_s[k][ok]), marker="o",
-                     ms=4, capsize=3, color=colors[k], label=f"R/h = {r:g}")
+                     ms=4, capsize=3, color=colors[k],
+                     label=f"R/h = {r:g} ({seeds} seed{'s' if seeds != 1 else ''})")
     ax1.set_xscale("log")
     ax1.set_xticks(lam, [f"{v:g}" for v in lam])
     ax1.minorticks_off()
     ax1.set_xlabel(r"degree of orthotropy $\lambda = E_z / E_m$")
     ax1.set_ylabel(r"$p_c / p_{c,\mathrm{stiff}}$")
-    ax1.set_title(f"mean ± std over {n_seeds} seed(s)" if n_seeds > 1 else "one seed")
+    ax1.set_title("mean ± std over the seeds")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=8)
     colors = plt.cm.plasma(np.linspace(0, 0.85, max(len(lam), 1)))
