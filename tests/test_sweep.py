@@ -18,12 +18,14 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
            OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1",
            OPENBLAS_NUM_THREADS="1")
 
-#: the small sweep of the issue at level 2 (about a second per run)
-BASE = """
+#: the small sweep of the issue, at level 2 (about a second per run) unless
+#: PSHELL_SWEEP_TEST_LEVEL says otherwise (4: the jobs/small.toml sweep, ~8 min)
+LEVEL = int(os.environ.get("PSHELL_SWEEP_TEST_LEVEL", "2"))
+BASE = f"""
 [shell]
 slenderness = 50
 [mesh]
-level = 2
+level = {LEVEL}
 [imperfection]
 sigma = 0.001
 [continuation]
@@ -64,7 +66,7 @@ def test_spec_product_order_and_names(tmp_path):
     last = spec.points[-1]
     assert last.slug == "lam2_slenderness50_seed1"
     assert (last.config.shell.lam, last.config.shell.slenderness,
-            last.config.imperfection.seed, last.config.mesh.level) == (2.0, 50.0, 1, 2)
+            last.config.imperfection.seed, last.config.mesh.level) == (2.0, 50.0, 1, LEVEL)
     assert spec.points[1].config.imperfection.seed == 1  # the last axis varies fastest
     assert len({p.config_hash for p in spec.points}) == 12
     assert spec.default_out() == str(tmp_path / "small")
