@@ -214,8 +214,10 @@ def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callbac
             except Exception:
                 log.warning("point %s: its failure could not be recorded", point.slug,
                             exc_info=True)
-        if os.path.exists(mark):
+        try:
             os.unlink(mark)
+        except OSError:
+            pass  # no mark was made, or it is gone: only the progress count used it
     return status
 
 
