@@ -309,9 +309,7 @@ class _Progress:
 def cmd_diagram(args) -> int:
     from .diagram import check_axes, default_x, plot_diagram
 
-    _check_output(args.output, os.path.splitext(args.output)[1] or ".png")
-    if os.path.splitext(args.output)[1] not in (".png", ".pdf", ".svg"):
-        raise InputError(f"figure {args.output!r} must end in .png, .pdf or .svg")
+    _check_figure(args.output)
     ds = _load(args.file)
     if "n_negative" not in ds or "step" not in ds.dims:
         raise InputError(f"{args.file!r} is not a run Dataset (written by pshell run)")
@@ -321,6 +319,13 @@ def cmd_diagram(args) -> int:
         plot_diagram(ds, args.output, x=args.x, y=args.y)
     _say(f"wrote {args.output}")
     return 0
+
+
+def _check_figure(path: str) -> None:
+    """Reject a figure path that matplotlib will not write or that cannot be written."""
+    _check_output(path, os.path.splitext(path)[1] or ".png")
+    if os.path.splitext(path)[1] not in (".png", ".pdf", ".svg"):
+        raise InputError(f"figure {path!r} must end in .png, .pdf or .svg")
 
 
 def _load(path: str):
@@ -425,9 +430,7 @@ def _hms(seconds: float) -> str:
 def cmd_plot_pc(args) -> int:
     from .pc_plot import plot_pc, select
 
-    _check_output(args.output, os.path.splitext(args.output)[1] or ".png")
-    if os.path.splitext(args.output)[1] not in (".png", ".pdf", ".svg"):
-        raise InputError(f"figure {args.output!r} must end in .png, .pdf or .svg")
+    _check_figure(args.output)
     from .sweep_merge import combine_sweeps, is_sweep
 
     parts = []

@@ -149,25 +149,28 @@ def read_table(path: str) -> dict:
         raise InputError(f"config file {path!r} cannot be read ({exc.strerror})") from None
 
 
+def check_key(section: str, key: str | None = None) -> None:
+    """Raise InputError unless ``[section]`` (and ``section.key``) is in :data:`SCHEMA`."""
+    if section not in SCHEMA:
+        raise InputError(f"unknown config section [{section}] (allowed: "
+                         f"{', '.join(SCHEMA)})")
+    if key is not None and key not in SCHEMA[section]:
+        raise InputError(f"unknown key {section}.{key} (allowed: "
+                         f"{', '.join(sorted(SCHEMA[section]))})")
+
+
 def merge(table: dict, overrides=()) -> dict:
     """Defaults, the file's table and the overrides, checked key by key."""
     full = {s: dict(keys) for s, keys in SCHEMA.items()}
     items = []
     for section, keys in table.items():
-        if section not in SCHEMA:
-            raise InputError(f"unknown config section [{section}] (allowed: "
-                             f"{', '.join(SCHEMA)})")
+        check_key(section)
         if not isinstance(keys, dict):
             raise InputError(f"config entry {section!r} must be a [section]")
         items += [(section, k, v) for k, v in keys.items()]
     items += list(overrides)
     for section, key, value in items:
-        if section not in SCHEMA:
-            raise InputError(f"unknown config section [{section}] (allowed: "
-                             f"{', '.join(SCHEMA)})")
-        if key not in SCHEMA[section]:
-            raise InputError(f"unknown key {section}.{key} (allowed: "
-                             f"{', '.join(sorted(SCHEMA[section]))})")
+        check_key(section, key)
         full[section][key] = _typed(section, key, value, SCHEMA[section][key])
     return full
 

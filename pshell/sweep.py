@@ -38,7 +38,7 @@ import os
 import re
 from dataclasses import dataclass
 
-from .config import SCHEMA, RunConfig, build_config, read_table
+from .config import SCHEMA, RunConfig, build_config, check_key, read_table
 from .errors import InputError
 
 SPEC_KEYS = ("base", "axes", "set")
@@ -98,12 +98,10 @@ def _split_key(key: str, where: str) -> tuple[str, str]:
     if not isinstance(key, str) or key.count(".") != 1:
         raise InputError(f"{where} key {key!r} must be 'section.key' (e.g. 'shell.lam')")
     section, name = key.split(".")
-    if section not in SCHEMA:
-        raise InputError(f"{where} key {key!r}: unknown section [{section}] (allowed: "
-                         f"{', '.join(SCHEMA)})")
-    if name not in SCHEMA[section]:
-        raise InputError(f"{where} key {key!r}: unknown key (allowed in [{section}]: "
-                         f"{', '.join(sorted(SCHEMA[section]))})")
+    try:
+        check_key(section, name)
+    except InputError as exc:
+        raise InputError(f"{where} key {key!r}: {exc}") from None
     return section, name
 
 

@@ -80,7 +80,7 @@ def test_spec_product_order_and_names(tmp_path):
 
 @pytest.mark.parametrize("spec, word", [
     ('base = "base.toml"\n[axes]\n"shell.lamda" = [1, 2]\n', "unknown key"),
-    ('base = "base.toml"\n[axes]\n"shel.lam" = [1, 2]\n', "unknown section"),
+    ('base = "base.toml"\n[axes]\n"shel.lam" = [1, 2]\n', "unknown config section"),
     ('base = "base.toml"\n[axes]\n"shell.lam" = []\n', "is empty"),
     ('base = "base.toml"\n[axes]\n"shell.lam" = [1, -2]\n', "shell.lam = -2.0"),
     ('base = "base.toml"\n[axes]\n"mesh.level" = [2, 2.5]\n', "mesh.level must be an integer"),
