@@ -34,11 +34,13 @@ def mode_radial_fields(model, problem, modes):
     dirs = xq / np.linalg.norm(xq, axis=1, keepdims=True)
     dA = (np.linalg.norm(np.cross(geo0[:, :, 1], geo0[:, :, 2]), axis=-1)
           * t.weights).reshape(-1)
-    fields = np.empty((dirs.shape[0], len(modes)))
-    for k, v in enumerate(modes):
-        uq = t.evaluate(problem.asm.local_displacement(v))[:, :, 0].reshape(-1, 3)
-        fields[:, k] = np.einsum("ij,ij->i", uq, dirs)
-    return dirs, dA, fields
+    if not modes:
+        return dirs, dA, np.empty((dirs.shape[0], 0))
+    n_points = model.local.points.shape[0]
+    # one sparse product evaluates every mode at every quadrature point
+    U = np.stack([problem.asm.local_displacement(v) for v in modes], axis=-1)
+    uq = (t.evaluation_matrix(n_points) @ U.reshape(n_points, -1)).reshape(-1, 3, len(modes))
+    return dirs, dA, np.einsum("iak,ia->ik", uq, dirs)
 
 
 def analytic_spectrum(slenderness: float, nu: float, degrees) -> np.ndarray:
@@ -49,8 +51,12 @@ def analytic_spectrum(slenderness: float, nu: float, degrees) -> np.ndarray:
 
 
 def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: ImperfectionOptions,
-               nev: int, comm: PETSc.Comm, cluster_tol: float = 1e-3):
-    """Linear buckling of a pressure-loaded shell; ``(dataset, shapes)`` on rank 0."""
+               nev: int, comm: PETSc.Comm, cluster_tol: float = 1e-3,
+               method: str = "block"):
+    """Linear buckling of a pressure-loaded shell; ``(dataset, shapes)`` on rank 0.
+
+    ``method``: the eigensolver, see :func:`pshell.buckling.linear_buckling`.
+    """
     import xarray as xr
 
     from .io import provenance
@@ -60,7 +66,7 @@ def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
     problem = PressureControl(model)
     mat = shell.material
     p_ci = mat.p_classical(shell.slenderness)
-    res = linear_buckling(problem, nev, p_ci, cluster_tol=cluster_tol)
+    res = linear_buckling(problem, nev, p_ci, cluster_tol=cluster_tol, method=method)
     l_max = int(2.2 * critical_degree(shell.slenderness, mat.nu_eff)) + 4
     dirs, dA, fields = mode_radial_fields(model, problem, res.modes)
     spec, norm2, cap = degree_spectrum(dirs, dA, fields, l_max, comm.tompi4py())
@@ -93,6 +99,7 @@ def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
                   "p_local": mat.p_local(shell.slenderness), "E_m": mat.E_m, "E_z": mat.E_z,
                   "nu_zm": mat.nu_zm, "nu_mz": mat.nu_mz, "G": mat.G, "nev_requested": nev,
                   "cluster_cut": int(res.cut), "cluster_tol": cluster_tol,
+                  "eigensolver": method,
                   "n_dofs": model.n_dofs, "n_ranks": comm.tompi4py().size,
                   "limit_surface_radial_error": model.fit_error, "wall_time_s": wall,
                   "l_max": l_max})

@@ -7,9 +7,12 @@ the prebuckling stress and the load stiffness ``H_V`` of the follower
 pressure.  It is computed exactly up to O(p1^2) by the central difference
 ``K_G = (J(p1 u1, p1) - J(-p1 u1, -p1)) / (2 p1)`` (the constant border
 rows cancel).  The bifurcation pressures solve ``K0 phi = p (-K_G) phi``,
-found by :func:`stability.eigen.eigenpairs` with shift-and-invert around 0
-(``K0`` is positive definite on the constrained space, so the lowest pressures
-are the eigenvalues nearest 0; the inertia check guarantees whole clusters).
+found by :func:`stability.block.lowest_positive` (default: block
+shift-and-invert Rayleigh-Ritz, shift moved next to the lowest pressure) or by
+:func:`stability.eigen.eigenpairs` (``method="krylovschur"``: SLEPc around
+0).  ``K0`` is positive definite on the constrained space, so the lowest
+pressures are the smallest positive eigenvalues; in both methods an inertia
+check guarantees whole clusters.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
+from stability.block import lowest_positive
 from stability.eigen import EigenResult, eigenpairs
 from stability.inertia import Factorization
 
@@ -33,15 +37,22 @@ class BucklingResult:
     prebuckling: PETSc.Vec  # u1: displacement per unit pressure
 
 
+METHODS = ("block", "krylovschur")
+
+
 def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
-                    cluster_tol: float = 1e-6) -> BucklingResult:
+                    cluster_tol: float = 1e-6, method: str = "block") -> BucklingResult:
     """Lowest ``nev`` (whole clusters) positive bifurcation pressures and modes.
 
     Only external pressures (``p > 0``) are returned: orthotropic spheres can
     also bifurcate under internal pressure (negative eigenvalues of the
-    pencil), which is not the collapse studied here.
+    pencil), which is not the collapse studied here.  ``method``: one of
+    :data:`METHODS`.
     """
     from .errors import InputError
+
+    if method not in METHODS:
+        raise InputError(f"eigensolver must be one of {', '.join(METHODS)}, got {method!r}")
 
     free = problem.model.n_dofs - problem.n_constraints
     if nev > free // 4:
@@ -54,7 +65,8 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     problem.dF_dmu(w0, 0.0, g)
     g.scale(-1.0)
     u1 = problem.create_vec()
-    fac = Factorization(K0, prefix="stab_st_")
+    # a copy is factorised: the block method shifts it in place
+    fac = Factorization(K0.copy() if method == "block" else K0, prefix="stab_st_")
     fac.solve(g, u1)
     p1 = 1e-3 * p_scale
     Jp = problem.create_matrix()
@@ -68,10 +80,17 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     # B = -K_G = (Jm - Jp) / (2 p1)
     Jm.axpy(-1.0, Jp, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
     Jm.scale(1.0 / (2.0 * p1))
-    res: EigenResult = eigenpairs(K0, Jm, nev=nev, target=0.0, hermitian_b=False,
-                                  cluster_tol=cluster_tol,
-                                  n_constraints=problem.n_constraints, factorization=fac,
-                                  above_target=True)
+    if method == "block":
+        free = np.zeros(problem.asm.n_owned, bool)
+        free[problem.asm.owned_displacement_slice()] = True
+        res: EigenResult = lowest_positive(K0, Jm, nev, fac, free=free,
+                                           n_constraints=problem.n_constraints,
+                                           cluster_tol=cluster_tol, prefix="stab_")
+        fac.ksp.getOperators()[0].destroy()
+    else:
+        res = eigenpairs(K0, Jm, nev=nev, target=0.0, hermitian_b=False,
+                         cluster_tol=cluster_tol, n_constraints=problem.n_constraints,
+                         factorization=fac, above_target=True)
     fac.destroy()
     Jp.destroy()
     Jm.destroy()

@@ -122,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of modes (extended to whole clusters; default 40)")
     p.add_argument("--cluster-tol", type=float, default=1e-3,
                    help="relative spread of a cluster of nearly equal pressures (default 1e-3)")
+    p.add_argument("--eigensolver", choices=("block", "krylovschur"), default="block",
+                   help="block: block shift-and-invert Rayleigh-Ritz with the shift moved next "
+                        "to the lowest pressure (default); krylovschur: SLEPc around p = 0")
     _add_output_args(p, "the modes")
     p.set_defaults(func=cmd_buckle)
     p = sub.add_parser("run", help="continuation of a shell described by a TOML config")
@@ -250,7 +253,7 @@ def cmd_buckle(args) -> int:
         raise InputError(f"--cluster-tol must be in [0, 0.1), got {args.cluster_tol}")
     shell, mesh, imp = _model_options(args, args.poisson_rule or "pressure")
     ds, shape_data = run_buckle(shell, mesh, imp, args.nev, PETSc.COMM_WORLD,
-                                cluster_tol=args.cluster_tol)
+                                cluster_tol=args.cluster_tol, method=args.eigensolver)
     if ds is not None:
         from .io import write_results
 

@@ -24,7 +24,7 @@ CAP_COS = np.cos(np.pi / 4)
 
 
 def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndarray,
-                    l_max: int, comm=None, chunk: int = 20000):
+                    l_max: int, comm=None, chunk: int = 4000):
     """Energy per degree of several fields.
 
     Parameters
@@ -60,8 +60,11 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
     for s in range(0, len(weights), chunk):
         sl = slice(s, s + chunk)
         wf = weights[sl, None] * fields[sl]
+        # all harmonics of the chunk in one matrix: a single GEMM per chunk
+        Y = np.empty((wf.shape[0], (l_max + 1) ** 2))
         for col, y in _real_harmonics(directions[sl], l_max):
-            coef[:, col] += y @ wf
+            Y[:, col] = y
+        coef += wf.T @ Y
     norm2 = (weights[:, None] * fields**2).sum(axis=0)
     cap = np.abs(directions[:, 2]) > CAP_COS
     cap2 = (weights[cap, None] * fields[cap] ** 2).sum(axis=0)
