@@ -7,7 +7,7 @@ same number of ranks.  Prints a table, writes ``benchmarks/results/buckle.json``
 
 Usage::
 
-    python benchmarks/buckle.py [--level 6] [--ranks 1 2] [--nev 40]   (README: --level 5)
+    python benchmarks/buckle.py [--level 6] [--ranks 1 2] [--nev 40] [--eigensolver block]
 """
 
 from __future__ import annotations
@@ -68,6 +68,7 @@ def main() -> None:
     ap.add_argument("--slenderness", type=float, default=100.0)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--nev", type=int, default=40)
+    ap.add_argument("--eigensolver", choices=("block", "krylovschur"), default="block")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "buckle.json"))
     args = ap.parse_args()
@@ -76,29 +77,33 @@ def main() -> None:
         return
     rows = []
     print(f"{'ranks':>5} {'dofs':>8} {'modes':>6} {'buckle s':>9} {'factor s':>9} "
-          f"{'ratio':>6}")
+          f"{'ratio':>6} {'p_1/p_ci':>10} cut")
     for n in args.ranks:
         with tempfile.TemporaryDirectory() as tmp:
             out = os.path.join(tmp, "b.nc")
             cmd = ["mpiexec", "-n", str(n), sys.executable, "-m", "pshell", "buckle",
                    "--slenderness", str(args.slenderness), "--level", str(args.level),
-                   "--nev", str(args.nev), "-o", out]
+                   "--nev", str(args.nev), "--eigensolver", args.eigensolver, "-o", out]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, env=ENV, cwd=ROOT, capture_output=True)
             wall = time.perf_counter() - t0
             import xarray as xr
 
-            modes = xr.load_dataset(out).sizes["mode"]
+            ds = xr.load_dataset(out)
+            modes = ds.sizes["mode"]
+            p_low, cut = float(ds.pressure_over_pci[0]), int(ds.attrs["cluster_cut"])
         fac = _result(subprocess.run(
             ["mpiexec", "-n", str(n), sys.executable, os.path.abspath(__file__), "--worker",
              "--level", str(args.level), "--slenderness", str(args.slenderness)],
             check=True, env=ENV, capture_output=True, text=True).stdout)
         rows.append({"ranks": n, "level": args.level, "slenderness": args.slenderness,
-                     "nev": args.nev, "modes": modes, "dofs": fac["dofs"], "buckle_s": wall,
-                     "factor_s": fac["factor_s"], "ratio": wall / fac["factor_s"]})
+                     "nev": args.nev, "eigensolver": args.eigensolver, "modes": modes,
+                     "dofs": fac["dofs"], "buckle_s": wall,
+                     "factor_s": fac["factor_s"], "ratio": wall / fac["factor_s"],
+                     "p_low_over_pci": p_low, "cluster_cut": cut})
         r = rows[-1]
         print(f"{n:5d} {r['dofs']:8d} {modes:6d} {wall:9.1f} {r['factor_s']:9.2f} "
-              f"{r['ratio']:6.1f}", flush=True)
+              f"{r['ratio']:6.1f} {p_low:10.6f} {cut:3d}", flush=True)
     write_rows(args.out, rows, machine_meta())
 
 

@@ -56,7 +56,8 @@ from .inertia import Factorization
 
 log = logging.getLogger(__name__)
 
-BLOCK_DEFAULTS = {"block_tol": 1e-7, "block_max_it": 100, "block_stage1_size": 12,
+BLOCK_DEFAULTS = {"block_tol": 1e-6, "block_max_it": 100, "block_guard": 0.25,
+                  "block_stage1_size": 12,
                   "block_stage1_tol": 1e-3, "block_stage1_max_it": 40}
 # shift placed this far (relative) below the stage-1 estimate of the lowest value
 SHIFT_MARGIN = 2e-3
@@ -64,6 +65,10 @@ SHIFT_MARGIN = 2e-3
 # rho^2 below this share of the relative gap its value error is well inside the gap,
 # and the inertia check confirms it
 GAP_SHARE = 0.1
+# re-shift (at most MAX_SHIFTS times) when the slowest wanted residual, at its present
+# rate, would need more than SLOW_ITERATIONS further iterations
+SLOW_ITERATIONS = 8
+MAX_SHIFTS = 6
 # a Ritz value within this (relative) distance of a converged one stays converged
 LOCK_TOL = 1e-10
 
@@ -136,9 +141,10 @@ class _Pencil:
         out[~self.free] = 0.0
         return out
 
-    def solve(self, X: np.ndarray) -> np.ndarray:
-        """``(A - sigma B)^-1 B X`` for a block ``X`` (one multi-RHS solve)."""
-        rhs = self.dense(self.product(self.B, X))
+    def solve(self, X: np.ndarray, BX: np.ndarray | None = None) -> np.ndarray:
+        """``(A - sigma B)^-1 B X`` for a block ``X`` (one multi-RHS solve); ``BX``:
+        the product ``B X`` if known."""
+        rhs = self.dense(self.product(self.B, X) if BX is None else BX)
         out = np.zeros((self.n_local, X.shape[1]), order="F")
         sol = self.dense(out)
         self.fac.factor.matSolve(rhs, sol)
@@ -186,6 +192,16 @@ def _orthonormalize(P: _Pencil, V: np.ndarray, W: np.ndarray, drop: float = 1e-1
         W = P.project(W - V @ P.gram(V, W))
         W /= P.norms(W)
     return np.asfortranarray(W)
+
+
+def _slow(history: list[float], tol: float) -> bool:
+    """Whether the worst residual, decreasing as in its last iteration, needs more than
+    ``SLOW_ITERATIONS`` iterations to reach ``tol``."""
+    now, before = history[-1], history[-2]
+    if now <= tol:
+        return False
+    rate = now / before if before > 0 else 1.0
+    return rate >= 1.0 or np.log(tol / now) / np.log(rate) > SLOW_ITERATIONS
 
 
 def _ritz(GA: np.ndarray, GB: np.ndarray):
@@ -262,7 +278,7 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
         return factorization.inertia().index(n_constraints)
 
     want = nev
-    guard = max(8, nev // 4)
+    guard = max(8, int(_option(prefix, "block_guard") * nev))
     rng = np.random.default_rng([seed, P.mpi.rank])
 
     def random_block(k: int) -> np.ndarray:
@@ -271,12 +287,15 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
         return P.solve(np.asfortranarray(X))
 
     V = np.zeros((P.n_local, 0), order="F")
+    BV = np.zeros((P.n_local, 0), order="F")  # B V, kept: the next right-hand sides
     GA = GB = np.zeros((0, 0))
     W = random_block(s1_size)
     lam0_prev = np.inf
     locked = np.zeros(0)  # Ritz values whose vectors have converged
     locked_rho = np.zeros(0)
     rounds = 0
+    n_shifts, progress = 0, []  # re-shifts; worst wanted residual since the last shift
+    n_conv = 0
     cut, end = True, 0
     lam, X, rho = np.zeros(0), np.zeros((P.n_local, 0)), np.zeros(0)
     Y = np.zeros((0, 0))
@@ -291,7 +310,7 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
                 return np.linalg.solve(R.T, Z.T).T
 
             Z = P.on_root(reorth, Y[:, :keep])
-            V = np.asfortranarray(V @ Z)
+            V, BV = np.asfortranarray(V @ Z), np.asfortranarray(BV @ Z)
             GA, GB = Z.T @ GA @ Z, Z.T @ GB @ Z
         Wn = _orthonormalize(P, V, W)
         if Wn.shape[1]:
@@ -302,6 +321,7 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
             GA = np.triu(GA) + np.triu(GA, 1).T
             GB = np.triu(GB) + np.triu(GB, 1).T
             V = np.asfortranarray(np.hstack([V, Wn]))
+            BV = np.asfortranarray(np.hstack([BV, BW]))
         # -- Rayleigh-Ritz on the pencil
         mu, Y = P.on_root(_ritz, GA, GB)
         n_pos = int(np.sum(mu > 0))
@@ -315,9 +335,21 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
                 locked = np.zeros(0)
                 track = min(want + guard, n_pos)
             lam0_prev = lam0
+        elif n_shifts < MAX_SHIFTS and len(progress) >= 2 and _slow(progress, tol):
+            # the wanted values still unconverged are far from the shift compared with
+            # their spread (a wide, continuous spectrum): move the shift among them
+            lo, hi = n_conv, min(want, track) - 1
+            new_sigma = 0.5 * (1.0 / mu[lo] + 1.0 / mu[hi])
+            if abs(new_sigma - sigma) > SHIFT_MARGIN * sigma:
+                shift_to(new_sigma)
+                n_shifts += 1
+            progress = []
         lam = 1.0 / mu[:track]
         X = np.asfortranarray(V @ Y[:, :track])
-        X /= P.norms(X)
+        BX = np.asfortranarray(BV @ Y[:, :track])
+        nrm = P.norms(X)
+        X /= nrm
+        BX /= nrm
         # -- residuals through T of the pairs not yet locked
         rho = np.zeros(track)
         conv = np.zeros(track, bool)
@@ -330,12 +362,15 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
         W = np.zeros((P.n_local, 0))
         if len(todo):
             theta = 1.0 / (lam[todo] - sigma)
-            R = P.solve(X[:, todo]) - X[:, todo] * theta
+            R = P.solve(X[:, todo], BX[:, todo]) - X[:, todo] * theta
             rho[todo] = P.norms(R) / np.abs(theta)
             conv[todo] = rho[todo] <= tol
             W = R[:, rho[todo] > tol]
         locked, locked_rho = lam[conv], rho[conv]
         n_conv = track if conv.all() else int(np.argmin(conv))
+        wanted = rho[:min(want, track)]
+        if sigma != 0.0 and len(wanted):
+            progress.append(float(wanted.max()))
         log.debug("block it %d: sigma %.8g, basis %d, converged %d/%d, lam_0 %.10g",
                   it, sigma, V.shape[1], n_conv, track, lam[0] if track else np.nan)
         # -- whole clusters, then Sylvester's check
@@ -355,7 +390,7 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
             else:
                 s_check = 0.5 * (lam[end - 1] + lam[end])
                 below = shift_to(s_check)
-                locked = np.zeros(0)
+                progress = []
                 rounds += 1
                 if below == end:
                     cut = False

@@ -100,3 +100,12 @@ def test_block_equals_krylov_schur_on_the_sphere():
     assert not a.cut and not b.cut
     assert len(a.pressures) == len(b.pressures) >= 20
     assert np.allclose(a.pressures, b.pressures, rtol=1e-9)
+
+
+def test_wide_continuous_spectrum():
+    # the wanted values spread over 20 % with more just above: the shift has to move
+    lams = np.r_[np.linspace(1.0, 1.2, 40), np.linspace(1.205, 3.0, 150)]
+    A, B, n, m = _pencil(lams, seed=7)
+    res, _ = _solve(A, B, n, m, nev=40)
+    assert len(res) == 40 and not res.cut
+    assert np.allclose(res.values, lams[:40], rtol=1e-10)
