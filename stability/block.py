@@ -171,26 +171,26 @@ class _Pencil:
         return self.mpi.bcast(out, root=0)
 
 
-def _orthonormalize(P: _Pencil, V: np.ndarray, W: np.ndarray, drop: float = 1e-16):
-    """Columns of ``W`` in ``null(C)``, orthogonalised against ``V`` and each other
-    (CGS2 + SVQB); directions that were (nearly) in the span are dropped."""
-    nrm = P.norms(W)
-    W = P.project(W[:, nrm > 0] / nrm[nrm > 0])
-    for _ in range(2):
-        if V.shape[1]:
-            W = P.project(W - V @ P.gram(V, W))
-    S = P.gram(W, W)
+def _orthonormalize(P: _Pencil, V: np.ndarray, W: np.ndarray, drop: float = 1e-12):
+    """Columns of ``W`` in ``null(C)``, orthonormalised against ``V`` and each other.
+
+    Two passes of block classical Gram-Schmidt against ``V`` followed by SVQB
+    (``W <- W Q L^-1/2`` from ``W^T W = Q L Q^T``), which drops the directions
+    whose remainder is below ``sqrt(drop)`` of the (normalised) input: those are
+    (nearly) in the span already, and rescaling them would only amplify rounding.
+    """
 
     def svqb(S):
         lam, Q = np.linalg.eigh(0.5 * (S + S.T))
         keep = lam > drop * max(1.0, lam.max(initial=0.0))
         return Q[:, keep] / np.sqrt(lam[keep])
 
-    Z = P.on_root(svqb, S)
-    W = W @ Z
-    if V.shape[1] and W.shape[1]:
-        W = P.project(W - V @ P.gram(V, W))
-        W /= P.norms(W)
+    nrm = P.norms(W)
+    W = P.project(W[:, nrm > 0] / nrm[nrm > 0])
+    for _ in range(2):
+        if V.shape[1]:
+            W = P.project(W - V @ P.gram(V, W))
+        W = W @ P.on_root(svqb, P.gram(W, W))
     return np.asfortranarray(W)
 
 
@@ -272,10 +272,16 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
 
     def shift_to(s: float) -> int:
         nonlocal sigma
-        mat.axpy(-(s - sigma), B, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
-        factorization.refactor(mat)
-        sigma = s
-        return factorization.inertia().index(n_constraints)
+        for _ in range(3):
+            mat.axpy(-(s - sigma), B, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+            factorization.refactor(mat)
+            sigma = s
+            inert = factorization.inertia()
+            if inert.zero == 0:
+                break
+            # s is (numerically) an eigenvalue: step off it
+            s = sigma * (1.0 + 1e-7)
+        return inert.index(n_constraints)
 
     want = nev
     guard = max(8, int(_option(prefix, "block_guard") * nev))
@@ -305,11 +311,9 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
         if V.shape[1] and V.shape[1] + W.shape[1] > max_basis:
             keep = min(V.shape[1], max(2 * (want + guard), want + guard + 16))
 
-            def reorth(Z):
-                R = np.linalg.cholesky(Z.T @ Z).T
-                return np.linalg.solve(R.T, Z.T).T
-
-            Z = P.on_root(reorth, Y[:, :keep])
+            # V Q is orthonormal when Q is: a Householder QR of the kept Ritz coefficients
+            # (whose columns, GA-orthonormal, can be very unequal in length) keeps it so
+            Z = P.on_root(lambda Yk: np.linalg.qr(Yk)[0], Y[:, :keep])
             V, BV = np.asfortranarray(V @ Z), np.asfortranarray(BV @ Z)
             GA, GB = Z.T @ GA @ Z, Z.T @ GB @ Z
         Wn = _orthonormalize(P, V, W)
@@ -338,12 +342,21 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
         elif n_shifts < MAX_SHIFTS and len(progress) >= 2 and _slow(progress, tol):
             # the wanted values still unconverged are far from the shift compared with
             # their spread (a wide, continuous spectrum): move the shift among them
-            lo, hi = n_conv, min(want, track) - 1
-            new_sigma = 0.5 * (1.0 / mu[lo] + 1.0 / mu[hi])
+            # between two consecutive Ritz values, so as not to sit on an eigenvalue
+            mid = (n_conv + min(want, track) - 1) // 2
+            new_sigma = 0.5 * (1.0 / mu[mid] + 1.0 / mu[min(mid + 1, n_pos - 1)])
             if abs(new_sigma - sigma) > SHIFT_MARGIN * sigma:
                 shift_to(new_sigma)
                 n_shifts += 1
             progress = []
+        if sigma != 0.0 and n_pos:
+            # a tracked set that cuts a cluster of Ritz values cannot converge (inside a
+            # tight cluster single vectors are not resolved): track the whole cluster
+            ritz = 1.0 / mu[:n_pos]
+            _a, e = next(((a, e) for a, e in cluster_bounds(ritz, cluster_tol)
+                          if e >= min(want, n_pos)))
+            want = max(want, e if e < n_pos else n_pos + guard)
+            track = min(want + guard, n_pos)
         lam = 1.0 / mu[:track]
         X = np.asfortranarray(V @ Y[:, :track])
         BX = np.asfortranarray(BV @ Y[:, :track])

@@ -109,3 +109,13 @@ def test_wide_continuous_spectrum():
     res, _ = _solve(A, B, n, m, nev=40)
     assert len(res) == 40 and not res.cut
     assert np.allclose(res.values, lams[:40], rtol=1e-10)
+
+
+def test_few_values_asked_inside_a_large_tight_cluster():
+    # 30 values within 3e-4: a tracked block of a few vectors cannot resolve them one by
+    # one, so the solver has to track the whole cluster
+    lams = np.r_[1.0 + 1e-5 * np.arange(30), np.linspace(1.05, 5.0, 100)]
+    A, B, n, m = _pencil(lams, seed=11)
+    res, _ = _solve(A, B, n, m, nev=3, cluster_tol=1e-3)
+    assert len(res) == 30 and not res.cut
+    assert np.allclose(res.values, lams[:30], rtol=1e-10)
