@@ -17,6 +17,7 @@ check guarantees whole clusters.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,8 @@ from stability.eigen import EigenResult, eigenpairs
 from stability.inertia import Factorization
 
 from .problems import PressureControl
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -87,7 +90,11 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
                                            n_constraints=problem.n_constraints,
                                            cluster_tol=cluster_tol, prefix="stab_")
         fac.ksp.getOperators()[0].destroy()
-    else:
+        if not len(res.values):
+            log.warning("block eigensolver found no verified cluster: solving with SLEPc")
+            fac.destroy()
+            method, fac = "krylovschur", Factorization(K0, prefix="stab_st_")
+    if method == "krylovschur":
         res = eigenpairs(K0, Jm, nev=nev, target=0.0, hermitian_b=False,
                          cluster_tol=cluster_tol, n_constraints=problem.n_constraints,
                          factorization=fac, above_target=True)

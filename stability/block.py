@@ -204,6 +204,20 @@ def _slow(history: list[float], tol: float) -> bool:
     return rate >= 1.0 or np.log(tol / now) / np.log(rate) > SLOW_ITERATIONS
 
 
+def _gap_shift(ritz: np.ndarray, lo: int, hi: int, cluster_tol: float) -> float | None:
+    """A shift among the Ritz values ``ritz[lo:hi]``: the middle of the gap between
+    clusters nearest to their centre, never on a (multiple) eigenvalue; ``None`` if
+    they form one cluster."""
+    gap_min = max(cluster_tol, 1e-6)
+    k = np.arange(max(lo, 0), min(hi, len(ritz) - 1))
+    k = k[(ritz[k + 1] - ritz[k]) > gap_min * ritz[k]]
+    if not len(k):
+        return None
+    centre = 0.5 * (ritz[max(lo, 0)] + ritz[min(hi, len(ritz)) - 1])
+    best = k[np.argmin(np.abs(0.5 * (ritz[k] + ritz[k + 1]) - centre))]
+    return 0.5 * (ritz[best] + ritz[best + 1])
+
+
 def _ritz(GA: np.ndarray, GB: np.ndarray):
     """Ritz pairs ``GB y = mu GA y`` sorted by decreasing ``mu`` (``y^T GA y = 1``)."""
     from scipy.linalg import eigh
@@ -342,10 +356,8 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
         elif n_shifts < MAX_SHIFTS and len(progress) >= 2 and _slow(progress, tol):
             # the wanted values still unconverged are far from the shift compared with
             # their spread (a wide, continuous spectrum): move the shift among them
-            # between two consecutive Ritz values, so as not to sit on an eigenvalue
-            mid = (n_conv + min(want, track) - 1) // 2
-            new_sigma = 0.5 * (1.0 / mu[mid] + 1.0 / mu[min(mid + 1, n_pos - 1)])
-            if abs(new_sigma - sigma) > SHIFT_MARGIN * sigma:
+            new_sigma = _gap_shift(1.0 / mu[:n_pos], n_conv, min(want, track), cluster_tol)
+            if new_sigma is not None and abs(new_sigma - sigma) > SHIFT_MARGIN * sigma:
                 shift_to(new_sigma)
                 n_shifts += 1
             progress = []
