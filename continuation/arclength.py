@@ -41,8 +41,12 @@ from .options import ContinuationOptions
 log = logging.getLogger(__name__)
 
 DIVERGENCE = 1e3
-#: relative accuracy of the eigenvalues stored per point (a monitor, not a result)
-MONITOR_TOL = 1e-6
+#: residual tolerance of the eigenvalues stored per point (a monitor, not a result: events
+#: rest on the inertia and compute their own eigenpairs).  Near a fold of an imperfect
+#: sphere dozens of eigenvalues approach 0 together and Krylov-Schur separates them slowly;
+#: 1e-4 instead of 1e-6 cuts the monitor's cost ~4-fold and moves the stored values by
+#: < 1e-3 relative (measured at level 4, R/h = 100), the path not at all.
+MONITOR_TOL = 1e-4
 
 
 class Continuation:
@@ -79,6 +83,7 @@ class Continuation:
         self.B = problem.stability_b()
         self.n_newton = 0
         self.n_eigensolves = 0
+        self._warm: list = []  # eigenvectors of the last monitored point
         self.factored: Point | None = None  # the point whose J is factorised now
 
     # weighted geometry ---------------------------------------------------
@@ -182,10 +187,13 @@ class Continuation:
     def _monitor(self, point: Point) -> None:
         """Eigenvalues nearest 0 at an accepted point (its J is the one factorised)."""
         if self.opts.n_eigenvalues and self.factored is point:
-            res = self.eigenvalues(self.opts.n_eigenvalues, tol=MONITOR_TOL)
+            res = self.eigenvalues(self.opts.n_eigenvalues, tol=MONITOR_TOL,
+                                   initial=self._warm)
             point.eigenvalues = np.sort(res.values)
-            for v in res.vectors:
+            # the next point starts from these: its spectrum near 0 has hardly moved
+            for v in self._warm:
                 v.destroy()
+            self._warm = res.vectors
 
     def factor_at(self, point: Point) -> None:
         """Make the factorisation in hand that of ``J`` at ``point``."""
@@ -194,11 +202,12 @@ class Continuation:
             self.solver.factor(self.J)
             self.factored = point
 
-    def eigenvalues(self, nev: int, tol: float | None = None):
-        """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point."""
+    def eigenvalues(self, nev: int, tol: float | None = None, initial: list | None = None):
+        """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point
+        (``initial``: starting vectors)."""
         self.n_eigensolves += 1
         return nearest_eigenvalues(self.J, self.B, nev, factorization=self.solver.fac,
-                                   tol=tol, prefix=self.eig_prefix)
+                                   tol=tol, initial=initial, prefix=self.eig_prefix)
 
     def point_at(self, a: Point, sigma: float, direction=None) -> Point | None:
         """The corrected point at arc length ``sigma`` from ``a`` (None: no convergence).
@@ -344,5 +353,7 @@ class Continuation:
 
     def destroy(self) -> None:
         self.solver.destroy()
+        for v in self._warm:
+            v.destroy()
         for obj in (self.J, self.F, self.Fmu, self.W, self._tmp):
             obj.destroy()

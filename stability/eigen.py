@@ -177,17 +177,20 @@ def eigenpairs(A: PETSc.Mat, B: PETSc.Mat | None = None, nev: int = 6,
 
 def nearest_eigenvalues(A: PETSc.Mat, B: PETSc.Mat | None, nev: int,
                         factorization=None, tol: float | None = None,
-                        prefix: str = "stab_") -> EigenResult:
+                        initial: list | None = None, prefix: str = "stab_") -> EigenResult:
     """The ``nev`` eigenpairs of the symmetric pencil ``A x = lam B x`` nearest 0.
 
     A plain shift-and-invert Krylov-Schur solve around 0 (``B`` positive
     semi-definite, zero on constraint rows), without cluster extension or
     inertia check: the cheap signed test function of continuation, whose
     bracketing decisions rest on the inertia instead.  ``factorization`` (of
-    ``A``) is reused; ``tol`` overrides the EPS tolerance.
+    ``A``) is reused; ``tol`` overrides the EPS tolerance; ``initial``: vectors
+    to start from (e.g. the eigenvectors at the previous point of a path, which
+    cuts the iterations several-fold when the spectrum near 0 is dense).
     """
     _apply_defaults(prefix)
-    res = _solve(A, B, nev, max(2 * nev + 8, 16), 0.0, True, prefix, factorization, tol)
+    res = _solve(A, B, nev, max(2 * nev + 8, 16), 0.0, True, prefix, factorization, tol,
+                 initial)
     keep = min(nev, len(res.values))
     res.values, res.vectors = res.values[:keep], res.vectors[:keep]
     res.residuals = res.residuals[:keep]
@@ -205,7 +208,7 @@ class _FactorSolve:
 
 
 def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None,
-           tol=None) -> EigenResult:
+           tol=None, initial=None) -> EigenResult:
     eps = SLEPc.EPS().create(comm=A.getComm())
     eps.setOptionsPrefix(prefix)
     eps.setOperators(A, B)
@@ -236,6 +239,8 @@ def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None,
         pc.setPythonContext(_FactorSolve(factorization))
     if tol is not None:
         eps.setTolerances(tol=tol)
+    if initial:
+        eps.setInitialSpace(list(initial))
     eps.solve()
     n = eps.getConverged()
     vals, vecs, resid = [], [], []
