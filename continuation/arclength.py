@@ -83,6 +83,7 @@ class Continuation:
         self.B = problem.stability_b()
         self.n_newton = 0
         self.n_eigensolves = 0
+        self.last_chord_its = 0
         self._warm: list = []  # eigenvectors of the last monitored point
         self.factored: Point | None = None  # the point whose J is factorised now
 
@@ -120,6 +121,8 @@ class Continuation:
         o = self.opts
         prob = self.problem
         prev = math.inf
+        rate = math.inf
+        self.last_chord_its = 0
         moved = w.duplicate()
         moved.set(0.0)
         dmoved = 0.0
@@ -128,13 +131,16 @@ class Continuation:
             if not np.isfinite(self.F.norm()):
                 return False, it, mu
             prob.dF_dmu(w, mu, self.Fmu)
-            if not (reuse and it == 1):
+            fresh = not (reuse and it == 1) and not (it >= 3 and rate <= o.chord_rate)
+            if fresh:
                 prob.jacobian(w, mu, self.J)
                 self.factored = None
                 try:
                     self.solver.factor(self.J)
                 except PETSc.Error:
                     return False, it, mu
+            elif it > 1:
+                self.last_chord_its += 1
             self.n_newton += 1
             g = c.dot(w) + d * mu - g0
             self.F.scale(-1.0)
@@ -147,12 +153,14 @@ class Continuation:
             dw.destroy()
             log.debug("Newton %d: |dz| = %.3e", it, nrm)
             if not np.isfinite(nrm) or nrm > DIVERGENCE * max(o.ds_max, 1.0) or (
-                    it >= 3 and nrm > prev) or self.norm(moved, dmoved) > max_move:
+                    it >= 3 and nrm > prev and fresh) or self.norm(moved, dmoved) > max_move:
                 moved.destroy()
                 return False, it, mu
             if nrm <= o.newton_stol:
                 moved.destroy()
                 return True, it, mu
+            # a chord step that did not contract enough: factorise in the next one
+            rate = nrm / prev
             prev = nrm
         moved.destroy()
         return False, o.newton_max_it, mu
@@ -227,7 +235,9 @@ class Continuation:
         if not ok:
             w.destroy()
             return None
-        return self.finish(w, mu, tw, tmu, a.arclength + sigma, sigma, its)
+        pt = self.finish(w, mu, tw, tmu, a.arclength + sigma, sigma, its)
+        pt.chord_its = self.last_chord_its
+        return pt
 
     # the path --------------------------------------------------------------
     def start(self, w0: PETSc.Vec, mu0: float) -> Point | None:
@@ -297,7 +307,8 @@ class Continuation:
                 branch.stop_reason = reason
                 break
             ds = min(o.ds_max, max(o.ds_min, ds * float(np.clip(
-                (o.newton_target_it / max(point.newton_its, 1)) ** 2, 0.5, 2.0))))
+                (o.newton_target_it / max(point.newton_its - point.chord_its, 1)) ** 2,
+                0.5, 2.0))))
         return self._close(branch, t0)
 
     def _step(self, point: Point, prev: Point | None, ds: float):

@@ -38,6 +38,7 @@ class Point:
     observed: dict
     eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0))
     is_event: bool = False
+    chord_its: int = 0  # of newton_its, those that reused an older factorisation
 
     def release(self) -> None:
         """Free the state vectors (scalars are kept)."""

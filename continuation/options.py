@@ -77,6 +77,12 @@ class ContinuationOptions:
         Eigenvalues of the tangent nearest 0 stored at every point (0: none).
     n_event_modes
         Eigenpairs computed at each located event, beyond its multiplicity.
+    chord_rate
+        Chord (Shamanskii) corrector: after the first fresh Newton iteration
+        the factorisation is kept while the corrections shrink at least by
+        this factor per iteration, and renewed as soon as one does not
+        (0: a new factorisation in every iteration but the first).  Chord
+        iterations are not counted by the step-size control.
     """
 
     ds: float = 0.1
@@ -103,6 +109,7 @@ class ContinuationOptions:
     cluster_tol: float = 1e-3
     n_eigenvalues: int = 0
     n_event_modes: int = 2
+    chord_rate: float = 0.0
 
     def __post_init__(self) -> None:
         pos = ("ds", "ds_min", "ds_max", "newton_stol", "locate_tol", "max_correction",
@@ -131,6 +138,9 @@ class ContinuationOptions:
                and self.mu_min < self.mu_max,
                f"continuation bounds must satisfy mu_min < mu_max, got "
                f"{self.mu_min!r}, {self.mu_max!r}")
+        _check(isinstance(self.chord_rate, int | float) and not isinstance(self.chord_rate, bool)
+               and 0.0 <= self.chord_rate < 1.0,
+               f"continuation chord_rate must lie in [0, 1), got {self.chord_rate!r}")
         _check(isinstance(self.cluster_tol, int | float) and 0.0 <= self.cluster_tol < 0.1,
                f"continuation cluster_tol must lie in [0, 0.1), got {self.cluster_tol!r}")
         _check(not self.target_name or math.isfinite(self.target_value),

@@ -33,6 +33,9 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                                              / h, p / p_ci, dV / (V0 h / R))
                      n_eigenvalues = 3       eigenvalues of the tangent nearest 0
                                              stored per step
+                     chord_rate = 0.5        keep a factorisation in the corrector
+                                             while corrections shrink by this
+                                             factor (0: full Newton)
                      and every other field of continuation.ContinuationOptions:
                      predictor, newton_max_it, newton_target_it, newton_stol,
                      min_cos, max_correction, max_index_jump, ds_event,
@@ -61,7 +64,7 @@ CONT_FIELDS = {f.name for f in fields(ContinuationOptions)} - {
 
 #: pshell's own defaults for the continuation of shells (others: the dataclass's)
 CONT_DEFAULTS = {"max_steps": 60, "max_events": 1, "ds": 0.05, "ds_min": 1e-5,
-                 "ds_max": 0.1, "n_eigenvalues": 3}
+                 "ds_max": 0.1, "n_eigenvalues": 3, "chord_rate": 0.5}
 
 SCHEMA: dict[str, dict[str, object]] = {
     "shell": {"slenderness": 50.0, "lam": 1.0, "nu": 0.3, "poisson_rule": "auto",

@@ -161,3 +161,23 @@ def test_target_stop_and_dataset():
 def test_options_are_validated(kw, word):
     with pytest.raises(OptionsError, match=word):
         ContinuationOptions(**kw)
+
+
+def test_chord_corrector_finds_the_same_limit_loads_with_fewer_factorisations():
+    P_star = alg.truss_limit_load()
+    runs = {}
+    for rate in (0.0, 0.5):
+        cont, br = _trace(alg.truss(), [0.0, 0.0], 0.0, ds=0.1, max_steps=300, max_events=2,
+                          chord_rate=rate)
+        assert [e.kind for e in br.events] == ["fold", "fold"]
+        assert abs(br.events[0].mu / P_star - 1) < 1e-6
+        assert abs(br.events[1].mu / P_star + 1) < 1e-6
+        runs[rate] = (br.stats["factorizations"], br.stats["newton_iterations"],
+                      sum(p.chord_its for p in br.points))
+    assert runs[0.0][2] == 0 < runs[0.5][2]
+    assert runs[0.5][0] < runs[0.0][0]
+
+
+def test_chord_rate_is_validated():
+    with pytest.raises(OptionsError, match="chord_rate"):
+        ContinuationOptions(chord_rate=1.0)
