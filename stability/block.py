@@ -23,23 +23,32 @@ results.  Convergence: ``rho_i = ||T x_i - theta_i x_i|| / (|theta_i|
 ``A x - lam B x`` measured through ``(A - sigma B)^-1``.  Because Rayleigh-
 Ritz uses the exact pencil, the shift only sets the speed, never the answer.
 
-Shift strategy: the first ``stage1_iterations`` use the factorisation of
-``A`` itself (``sigma = 0``, already there) to locate the lowest eigenvalue
-roughly; then ``sigma`` is set just below that estimate and ``A - sigma B``
-is refactorised *in place* (same pattern: MUMPS keeps its analysis), so the
-wanted eigenvalues become the well separated, dominant ones of ``T``.
+Shift strategy: stage 1 iterates with blocks of ``block_stage1_size`` vectors
+on the factorisation of ``A`` itself (``sigma = 0``, already there) until the
+lowest Ritz value changes by less than ``block_stage1_tol``; then ``sigma`` is
+set just below that estimate and ``A - sigma B`` is refactorised *in place*
+(same pattern: MUMPS keeps its analysis), so the wanted eigenvalues become the
+well separated, dominant ones of ``T``.  When they spread widely (a continuous
+spectrum) and the slowest residual would need more than ``SLOW_ITERATIONS``
+further iterations, the shift moves into a gap between clusters among the
+unconverged ones (at most ``MAX_SHIFTS`` times), never onto a multiple
+eigenvalue.  A tracked block that cuts a cluster of Ritz values is widened to
+the whole cluster: inside a tight cluster single vectors do not converge.
 
 Clusters and verification: a request for ``nev`` values that cuts a cluster
 (relative spread ``cluster_tol``) is extended to the whole cluster, which is
-closed only when the next Ritz value has converged outside it.  Then
+closed when the next Ritz value lies outside it, converged or at least with
+its error well inside the gap (``rho^2 <= GAP_SHARE * gap``).  Then
 Sylvester's law checks that nothing was missed: with ``s`` in the gap after
 the last returned cluster, the number of negative pivots of ``A - s B``
 minus the constraint rows counts the eigenvalues in ``(0, s)`` (``A`` being
 positive definite on the free space); more than returned means missed
 copies, and the iteration goes on with the shift at ``s``.
 
-Options (prefix ``stab_``): ``-stab_block_tol`` (default 1e-8),
-``-stab_block_max_it`` (60), ``-stab_block_stage1`` (2), and the
+Options (prefix ``stab_``): ``-stab_block_tol`` (default 1e-6),
+``-stab_block_max_it`` (100), ``-stab_block_guard`` (0.25: extra tracked
+vectors as a share of ``nev``, at least 8), ``-stab_block_stage1_size`` (12),
+``-stab_block_stage1_tol`` (1e-3), ``-stab_block_stage1_max_it`` (40), and the
 factorisation options of :mod:`stability.inertia` under ``-stab_st_``.
 """
 
