@@ -296,6 +296,8 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
     def shift_to(s: float) -> int:
         nonlocal sigma
         for _ in range(3):
+            # SUBSET, not SAME: with SAME_NONZERO_PATTERN PETSc 3.18 does not mark the
+            # matrix as changed, and the KSP would silently keep the old factorisation
             mat.axpy(-(s - sigma), B, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
             factorization.refactor(mat)
             sigma = s
