@@ -68,7 +68,10 @@ def main() -> None:
     ap.add_argument("--slenderness", type=float, default=100.0)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--nev", type=int, default=40)
-    ap.add_argument("--eigensolver", choices=("block", "krylovschur"), default="block")
+    sys.path.insert(0, ROOT)
+    from pshell.options import EIGENSOLVERS
+
+    ap.add_argument("--eigensolver", choices=EIGENSOLVERS, default=EIGENSOLVERS[0])
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "buckle.json"))
     args = ap.parse_args()

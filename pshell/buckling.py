@@ -27,6 +27,7 @@ from stability.block import lowest_positive
 from stability.eigen import EigenResult, eigenpairs
 from stability.inertia import Factorization
 
+from .options import EIGENSOLVERS
 from .problems import PressureControl
 
 log = logging.getLogger(__name__)
@@ -40,9 +41,6 @@ class BucklingResult:
     prebuckling: PETSc.Vec  # u1: displacement per unit pressure
 
 
-METHODS = ("block", "krylovschur")
-
-
 def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
                     cluster_tol: float = 1e-6, method: str = "block") -> BucklingResult:
     """Lowest ``nev`` (whole clusters) positive bifurcation pressures and modes.
@@ -50,12 +48,13 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     Only external pressures (``p > 0``) are returned: orthotropic spheres can
     also bifurcate under internal pressure (negative eigenvalues of the
     pencil), which is not the collapse studied here.  ``method``: one of
-    :data:`METHODS`.
+    :data:`pshell.options.EIGENSOLVERS`.
     """
     from .errors import InputError
 
-    if method not in METHODS:
-        raise InputError(f"eigensolver must be one of {', '.join(METHODS)}, got {method!r}")
+    if method not in EIGENSOLVERS:
+        raise InputError(f"eigensolver must be one of {', '.join(EIGENSOLVERS)}, "
+                         f"got {method!r}")
 
     free = problem.model.n_dofs - problem.n_constraints
     if nev > free // 4:

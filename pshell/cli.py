@@ -15,6 +15,7 @@ import os
 import sys
 
 from .errors import InputError
+from .options import EIGENSOLVERS
 
 EXIT_INPUT, EXIT_SOLVE = 2, 3
 
@@ -122,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of modes (extended to whole clusters; default 40)")
     p.add_argument("--cluster-tol", type=float, default=1e-3,
                    help="relative spread of a cluster of nearly equal pressures (default 1e-3)")
-    p.add_argument("--eigensolver", choices=("block", "krylovschur"), default="block",
+    p.add_argument("--eigensolver", choices=EIGENSOLVERS, default=EIGENSOLVERS[0],
                    help="block: block shift-and-invert Rayleigh-Ritz with the shift moved next "
                         "to the lowest pressure (default); krylovschur: SLEPc around p = 0")
     _add_output_args(p, "the modes")

@@ -15,6 +15,9 @@ import numpy as np
 from .errors import InputError
 from .material import Material, validate_slenderness
 
+#: eigensolvers of linear buckling (``pshell buckle --eigensolver``; the first is the default)
+EIGENSOLVERS = ("block", "krylovschur")
+
 #: Newton solver of static equilibria: MUMPS LDL^T (symmetric indefinite).
 PETSC_DEFAULTS: dict[str, dict[str, str]] = {
     "pshell_": {
