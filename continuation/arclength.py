@@ -32,6 +32,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from stability.eigen import nearest_eigenvalues
+from stability.tracking import NearestTracker, free_rows
 
 from .bordered import BorderedSolver
 from .branch import Branch, Point
@@ -84,7 +85,14 @@ class Continuation:
         self.n_newton = 0
         self.n_eigensolves = 0
         self.last_chord_its = 0
-        self._warm: list = []  # eigenvectors of the last monitored point
+        self.tracker, self.free = None, None
+        if self.opts.n_eigenvalues:
+            try:
+                self.free = free_rows(self.B, self.J, problem.n_constraints)
+                self.tracker = NearestTracker(self.opts.n_eigenvalues, MONITOR_TOL,
+                                              prefix=eig_prefix)
+            except ValueError as err:
+                log.debug("eigenvalue monitor on SLEPc: %s", err)
         self.factored: Point | None = None  # the point whose J is factorised now
 
     # weighted geometry ---------------------------------------------------
@@ -195,13 +203,23 @@ class Continuation:
     def _monitor(self, point: Point) -> None:
         """Eigenvalues nearest 0 at an accepted point (its J is the one factorised)."""
         if self.opts.n_eigenvalues and self.factored is point:
-            res = self.eigenvalues(self.opts.n_eigenvalues, tol=MONITOR_TOL,
-                                   initial=self._warm)
+            # warm-started from the block of the last point: along a path the spectrum
+            # near 0 moves little from one point to the next
+            res = (self.tracker.solve(self.J, self.B, self.solver.fac, self.free)
+                   if self.tracker is not None else None)
+            if res is not None and len(res) == self.opts.n_eigenvalues:
+                self.n_eigensolves += 1
+            else:
+                # the block did not converge in its few iterations (a dense spectrum
+                # near 0, which a single-vector Krylov method separates sooner)
+                start = self.tracker.start_vector(self.J) if self.tracker else None
+                res = self.eigenvalues(self.opts.n_eigenvalues, tol=MONITOR_TOL,
+                                       initial=[start] if start is not None else None)
+                if start is not None:
+                    start.destroy()
             point.eigenvalues = np.sort(res.values)
-            # the next point starts from these: its spectrum near 0 has hardly moved
-            for v in self._warm:
+            for v in res.vectors:
                 v.destroy()
-            self._warm = res.vectors
 
     def factor_at(self, point: Point) -> None:
         """Make the factorisation in hand that of ``J`` at ``point``."""
@@ -364,7 +382,5 @@ class Continuation:
 
     def destroy(self) -> None:
         self.solver.destroy()
-        for v in self._warm:
-            v.destroy()
         for obj in (self.J, self.F, self.Fmu, self.W, self._tmp):
             obj.destroy()

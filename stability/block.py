@@ -90,7 +90,7 @@ def _option(prefix: str, key: str):
     return opts.getReal(key, default)
 
 
-class _Pencil:
+class Pencil:
     """Distributed block operations on the free rows of ``A``, ``B`` and ``T``."""
 
     def __init__(self, A: PETSc.Mat, B: PETSc.Mat, free: np.ndarray | None,
@@ -180,7 +180,7 @@ class _Pencil:
         return self.mpi.bcast(out, root=0)
 
 
-def _orthonormalize(P: _Pencil, V: np.ndarray, W: np.ndarray, drop: float = 1e-12):
+def orthonormalize(P: Pencil, V: np.ndarray, W: np.ndarray, drop: float = 1e-12):
     """Columns of ``W`` in ``null(C)``, orthonormalised against ``V`` and each other.
 
     Two passes of block classical Gram-Schmidt against ``V`` followed by SVQB
@@ -286,7 +286,7 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
     s1_size = _option(prefix, "block_stage1_size")
     s1_tol = _option(prefix, "block_stage1_tol")
     s1_max = _option(prefix, "block_stage1_max_it")
-    P = _Pencil(A, B, free, factorization)
+    P = Pencil(A, B, free, factorization)
     index0 = factorization.inertia().index(n_constraints)
     if index0 != 0:
         raise ValueError(f"A has {index0} negative eigenvalues on the constrained space: "
@@ -341,7 +341,7 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
             Z = P.on_root(lambda Yk: np.linalg.qr(Yk)[0], Y[:, :keep])
             V, BV = np.asfortranarray(V @ Z), np.asfortranarray(BV @ Z)
             GA, GB = Z.T @ GA @ Z, Z.T @ GB @ Z
-        Wn = _orthonormalize(P, V, W)
+        Wn = orthonormalize(P, V, W)
         if Wn.shape[1]:
             m, k = V.shape[1], Wn.shape[1]
             AW, BW = P.product(A, Wn), P.product(B, Wn)
