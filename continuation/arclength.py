@@ -201,7 +201,14 @@ class Continuation:
         return pt
 
     def _monitor(self, point: Point) -> None:
-        """Eigenvalues nearest 0 at an accepted point (its J is the one factorised)."""
+        """Eigenvalues nearest 0 at an accepted point (its J is the one factorised).
+
+        First by :class:`stability.tracking.NearestTracker`, a few block
+        iterations from the previous point's block with multi-right-hand-side
+        solves (~3x cheaper per vector than single ones at level 5); where the
+        spectrum near 0 is too dense for that (approaching a collapse), by
+        Krylov-Schur from the sum of the tracked vectors.
+        """
         if self.opts.n_eigenvalues and self.factored is point:
             # warm-started from the block of the last point: along a path the spectrum
             # near 0 moves little from one point to the next
