@@ -20,11 +20,19 @@ residuals ``r_i = T x_i - mu_i x_i`` cost no solve, and appending them to
 shift-and-invert Krylov-Schur also tests.  The tracked block (``nev`` plus
 ``guard`` Ritz vectors) is kept between calls: along a path the spectrum near
 0 moves little from one point to the next, so the previous block is an
-excellent start, where a single-vector Krylov method could use only one of
-its vectors.
+excellent start for all the wanted vectors at once (a single-vector Krylov
+method starts from one vector).
+
+A few block iterations suffice while the wanted values are well separated
+relative to their change along the path; in a dense spectrum (dozens of values
+approaching 0 together before a collapse) a block Krylov space of low degree
+cannot separate them, and the caller should hand over to a single-vector
+Krylov method (:func:`stability.eigen.nearest_eigenvalues`, started from
+:meth:`NearestTracker.start_vector`) once ``max_it`` iterations did not
+converge: that is why the default ``max_it`` is small.
 
 Options (prefix ``stab_``): ``-stab_track_guard`` (extra tracked vectors,
-default 9), ``-stab_track_max_it`` (block iterations, 40).
+default 3), ``-stab_track_max_it`` (block iterations, 8).
 """
 
 from __future__ import annotations
@@ -132,7 +140,8 @@ class NearestTracker:
         TV = np.zeros((P.n_local, 0), order="F")
         H = np.zeros((0, 0))
         done = False
-        mu = X = rho = np.zeros(0)
+        mu = rho = np.zeros(0)
+        X = np.zeros((P.n_local, 0))
         for it in range(self.max_it):
             Wn = orthonormalize(P, V, W)
             if Wn.shape[1] == 0:
