@@ -97,7 +97,7 @@ class ContinuationOptions:
     min_cos: float = 0.8
     max_correction: float = 0.5
     max_index_jump: int = 1
-    ds_event: float = 0.01
+    ds_event: float = 1e-4
     mu_min: float = -math.inf
     mu_max: float = math.inf
     max_events: int = 0

@@ -72,6 +72,24 @@ def test_pressure_control_fold_of_imperfect_sphere():
     assert np.all(ds.residual_norm.values < 1e-8 * ds.attrs["p_ci"])
 
 
+def test_fold_next_to_a_crossing_is_located_with_long_chord_steps():
+    # lam = 2, R/h = 30: a second eigenvalue crosses just after the fold; with the chord
+    # corrector's longer steps one step once went from n_neg 0 to 2 past the corner there
+    # and the fold's location failed (ds_event = 0.01).  Full Newton takes short steps.
+    def cfg(chord):
+        table = {"shell": {"slenderness": 30.0, "lam": 2.0}, "mesh": {"level": 4},
+                 "imperfection": {"sigma": 0.001, "seed": 0},
+                 "continuation": {"max_steps": 60, "max_events": 1, "chord_rate": chord},
+                 "output": {"shapes": "none"}}
+        return build_config(table)
+
+    chord, _ = run_continuation(cfg(0.5), PETSc.COMM_SELF)
+    newton, _ = run_continuation(cfg(0.0), PETSc.COMM_SELF)
+    for ds in (chord, newton):
+        assert list(ds.event_kind.values) == ["fold"] and bool(ds.event_located[0])
+    assert abs(chord.attrs["p_c"] / newton.attrs["p_c"] - 1.0) < 1e-6
+
+
 @pytest.mark.mpi
 def test_volume_control_loses_stability_at_the_pressure_limit():
     pc, _ = run_continuation(_cfg("pressure", max_events=1), PETSc.COMM_WORLD)
