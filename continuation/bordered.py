@@ -85,10 +85,13 @@ class BorderedSolver:
         return _solve_full(self.J, f, c, d, r, rho, self.prefix + "bordered_")
 
     def _eliminate(self, f, c, d, r, rho):
+        # both right-hand sides in one solve (the factors are read once)
+        ab = self.fac.solve_columns(np.column_stack([r.getArray(readonly=True),
+                                                     f.getArray(readonly=True)]))
         a = r.duplicate()
         b = f.duplicate()
-        self.fac.solve(r, a)
-        self.fac.solve(f, b)
+        a.getArray()[:] = ab[:, 0]
+        b.getArray()[:] = ab[:, 1]
         cb, ca = c.dot(b), c.dot(a)
         s = d - cb
         if not (np.isfinite(s) and np.isfinite(ca)) or abs(s) <= SCHUR_TOL * (

@@ -153,12 +153,7 @@ class Pencil:
     def solve(self, X: np.ndarray, BX: np.ndarray | None = None) -> np.ndarray:
         """``(A - sigma B)^-1 B X`` for a block ``X`` (one multi-RHS solve); ``BX``:
         the product ``B X`` if known."""
-        rhs = self.dense(self.product(self.B, X) if BX is None else BX)
-        out = np.zeros((self.n_local, X.shape[1]), order="F")
-        sol = self.dense(out)
-        self.fac.factor.matSolve(rhs, sol)
-        rhs.destroy()
-        sol.destroy()
+        out = self.fac.solve_columns(self.product(self.B, X) if BX is None else BX)
         out[~self.free] = 0.0
         self.n_solves += X.shape[1]
         return out

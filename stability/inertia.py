@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 from petsc4py import PETSc
 
 DEFAULTS = {
@@ -87,6 +88,21 @@ class Factorization:
 
     def solve(self, b: PETSc.Vec, x: PETSc.Vec) -> None:
         self.ksp.solve(b, x)
+
+    def solve_columns(self, X: np.ndarray) -> np.ndarray:
+        """``A^-1 X`` for the owned rows ``X`` (``n_local x k``) of ``k`` right-hand
+        sides at once: one MUMPS solve reads the factors once for all of them,
+        several times cheaper per column than ``k`` single solves."""
+        comm = self.factor.getComm()
+        n_local, n_global = self.factor.getLocalSize()[0], self.factor.getSize()[0]
+        size = ((n_local, n_global), (None, X.shape[1]))
+        rhs = PETSc.Mat().createDense(size, array=np.asfortranarray(X), comm=comm)
+        out = np.zeros((n_local, X.shape[1]), order="F")
+        sol = PETSc.Mat().createDense(size, array=out, comm=comm)
+        self.factor.matSolve(rhs, sol)
+        rhs.destroy()
+        sol.destroy()
+        return out
 
     def destroy(self) -> None:
         self.ksp.destroy()
