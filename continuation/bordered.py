@@ -85,9 +85,13 @@ class BorderedSolver:
         return _solve_full(self.J, f, c, d, r, rho, self.prefix + "bordered_")
 
     def _eliminate(self, f, c, d, r, rho):
-        # both right-hand sides in one solve (the factors are read once)
-        ab = self.fac.solve_columns(np.column_stack([r.getArray(readonly=True),
-                                                     f.getArray(readonly=True)]))
+        # both right-hand sides in one solve (the factors are read once); a failed
+        # factorisation sends the system to the full-matrix fallback
+        try:
+            ab = self.fac.solve_columns(np.column_stack([r.getArray(readonly=True),
+                                                         f.getArray(readonly=True)]))
+        except PETSc.Error:
+            return None
         a = r.duplicate()
         b = f.duplicate()
         a.getArray()[:] = ab[:, 0]
