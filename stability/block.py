@@ -158,6 +158,14 @@ class Pencil:
         self.n_solves += X.shape[1]
         return out
 
+    def extend_gram(self, G: np.ndarray, V: np.ndarray, W: np.ndarray,
+                    MW: np.ndarray) -> np.ndarray:
+        """The symmetric projection ``[V, W]^T M [V, W]`` from ``G = V^T M V`` and
+        ``MW = M W`` (only the new upper blocks are computed)."""
+        m, k = V.shape[1], W.shape[1]
+        G = np.block([[G, self.gram(V, MW)], [np.zeros((k, m)), self.gram(W, MW)]])
+        return np.triu(G) + np.triu(G, 1).T
+
     def gram(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         g = np.ascontiguousarray(X.T @ Y)
         self.mpi.Allreduce(MPI.IN_PLACE, g, op=MPI.SUM)
@@ -338,12 +346,8 @@ def lowest_positive(A: PETSc.Mat, B: PETSc.Mat, nev: int, factorization: Factori
             GA, GB = Z.T @ GA @ Z, Z.T @ GB @ Z
         Wn = orthonormalize(P, V, W)
         if Wn.shape[1]:
-            m, k = V.shape[1], Wn.shape[1]
             AW, BW = P.product(A, Wn), P.product(B, Wn)
-            GA = np.block([[GA, P.gram(V, AW)], [np.zeros((k, m)), P.gram(Wn, AW)]])
-            GB = np.block([[GB, P.gram(V, BW)], [np.zeros((k, m)), P.gram(Wn, BW)]])
-            GA = np.triu(GA) + np.triu(GA, 1).T
-            GB = np.triu(GB) + np.triu(GB, 1).T
+            GA, GB = P.extend_gram(GA, V, Wn, AW), P.extend_gram(GB, V, Wn, BW)
             V = np.asfortranarray(np.hstack([V, Wn]))
             BV = np.asfortranarray(np.hstack([BV, BW]))
         # -- Rayleigh-Ritz on the pencil

@@ -52,9 +52,10 @@ log = logging.getLogger(__name__)
 TRACK_DEFAULTS = {"track_guard": 3, "track_max_it": 8}
 
 
-def free_rows(B: PETSc.Mat | None, A: PETSc.Mat, n_constraints: int) -> np.ndarray | None:
-    """Owned rows of the unknowns if ``B`` is ``diag(1, 0)`` with ``n_constraints``
-    zeros (``None`` for ``B = None``); raises ``ValueError`` otherwise."""
+def free_rows(B: PETSc.Mat | None, A: PETSc.Mat, n_constraints: int) -> np.ndarray:
+    """Owned rows of the unknowns (a boolean mask over ``A``'s owned rows) if ``B``
+    is ``diag(1, 0)`` with ``n_constraints`` zeros, or ``None`` (the identity) for a
+    problem without constraints; raises ``ValueError`` otherwise."""
     if B is None:
         if n_constraints:
             raise ValueError("B = None (the identity) but the problem has constraint rows")
@@ -104,10 +105,6 @@ class NearestTracker:
         self.n_solves = 0
         self._calls = 0
 
-    def reset(self) -> None:
-        """Forget the tracked block (the next call starts from random vectors)."""
-        self.block = None
-
     def start_vector(self, A: PETSc.Mat) -> PETSc.Vec | None:
         """The sum of the ``nev`` leading tracked vectors, a single starting vector
         rich in all the wanted directions (``None`` before the first call)."""
@@ -150,9 +147,7 @@ class NearestTracker:
                 break
             # B W = W on the basis (zero on the constraint rows)
             TW = P.solve(Wn, Wn)
-            m, k = V.shape[1], Wn.shape[1]
-            H = np.block([[H, P.gram(V, TW)], [np.zeros((k, m)), P.gram(Wn, TW)]])
-            H = np.triu(H) + np.triu(H, 1).T
+            H = P.extend_gram(H, V, Wn, TW)
             V = np.asfortranarray(np.hstack([V, Wn]))
             TV = np.asfortranarray(np.hstack([TV, TW]))
             mu_all, Y = P.on_root(_ritz, H)
