@@ -24,9 +24,9 @@ def one_factorization(level: int, slenderness: float) -> float:
     from petsc4py import PETSc
 
     sys.path.insert(0, ROOT)
-    from pshell.model import build_model
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
-    from pshell.problems import PressureControl
+    from pshell.problems.controls import PressureControl
+    from pshell.shell.model import build_model
     from stability.inertia import Factorization
 
     model = build_model(ShellOptions(slenderness=slenderness), MeshOptions(level=level),

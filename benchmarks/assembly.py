@@ -38,9 +38,9 @@ def worker(level: int, repeat: int, quadrature: int) -> dict:
     from petsc4py import PETSc
 
     sys.path.insert(0, ROOT)
-    from pshell.model import build_model
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
-    from pshell.problems import PressureControl
+    from pshell.problems.controls import PressureControl
+    from pshell.shell.model import build_model
 
     comm = PETSc.COMM_WORLD
     mpi = comm.tompi4py()

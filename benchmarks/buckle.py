@@ -37,9 +37,9 @@ def factor_worker(level: int, slenderness: float) -> None:
     from petsc4py import PETSc
 
     sys.path.insert(0, ROOT)
-    from pshell.model import build_model
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
-    from pshell.problems import PressureControl
+    from pshell.problems.controls import PressureControl
+    from pshell.shell.model import build_model
     from stability.inertia import Factorization
 
     model = build_model(ShellOptions(slenderness=slenderness), MeshOptions(level=level),

@@ -38,7 +38,8 @@ def main() -> None:
     petsc4py.init(sys.argv[:1])
     from petsc4py import PETSc
 
-    from pshell.buckle_job import analytic_spectrum, run_buckle
+    from pshell.analysis.modes import analytic_spectrum
+    from pshell.jobs.buckle import run_buckle
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 
     rows = read_rows(args.out)

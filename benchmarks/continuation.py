@@ -33,7 +33,7 @@ def main() -> None:
 
     sys.path.insert(0, ROOT)
     from pshell.config import build_config
-    from pshell.run_job import run_continuation
+    from pshell.jobs.run import run_continuation
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", type=int, nargs="+", default=[5, 6])

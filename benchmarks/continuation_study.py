@@ -44,7 +44,7 @@ def run(args) -> None:
 
     sys.path.insert(0, ROOT)
     from pshell.config import build_config
-    from pshell.run_job import run_continuation
+    from pshell.jobs.run import run_continuation
 
     mpi = PETSc.COMM_WORLD.tompi4py()
     done = _done() if mpi.rank == 0 else None

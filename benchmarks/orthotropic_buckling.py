@@ -38,7 +38,7 @@ def main() -> None:
     petsc4py.init(sys.argv[:1])
     from petsc4py import PETSc
 
-    from pshell.buckle_job import run_buckle
+    from pshell.jobs.buckle import run_buckle
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 
     rows = [r for r in read_rows(args.out) if r["level"] == args.level]

@@ -52,7 +52,7 @@ def main() -> None:
     sys.path.insert(0, ROOT)
     import xarray as xr
 
-    from pshell.sweep import load_sweep
+    from pshell.sweeps.spec import load_sweep
 
     spec = load_sweep(args.spec)
     level = spec.points[0].config.mesh.level

@@ -1,5 +1,5 @@
 """``python -m pshell`` is the ``pshell`` command."""
 
-from .cli import entry
+from pshell.cli import entry
 
 entry()

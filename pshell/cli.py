@@ -14,8 +14,8 @@ import math
 import os
 import sys
 
-from .errors import InputError
-from .options import EIGENSOLVERS
+from pshell.errors import InputError
+from pshell.options import EIGENSOLVERS
 
 EXIT_INPUT, EXIT_SOLVE = 2, 3
 
@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_diagram)
     p = sub.add_parser("sweep", help="run or resume a sweep of runs (one mpiexec for all)")
     p.add_argument("spec", help="sweep TOML: base = \"run.toml\" and [axes] mapping "
-                                "section.key to lists (see pshell.sweep)")
+                                "section.key to lists (see pshell.sweeps.spec)")
     p.add_argument("--ranks-per-run", type=int, default=1, metavar="K",
                    help="ranks of each run; the ranks form size/K groups running points "
                         "side by side (default 1)")
@@ -213,7 +213,7 @@ def _output_problem(path: str, ext: str) -> str | None:
 def cmd_solve(args) -> int:
     from petsc4py import PETSc
 
-    from .static import LoadOptions, run_static
+    from pshell.jobs.static import LoadOptions, run_static
 
     output, shape = _output_paths(args)
     rule = args.poisson_rule or ("volume" if args.volume_fraction is not None else "pressure")
@@ -224,7 +224,7 @@ def cmd_solve(args) -> int:
     load = LoadOptions(pressure=pressure, dV_over_V0=args.volume_fraction)
     ds, shape_data = run_static(shell, mesh, imp, load, PETSc.COMM_WORLD, shape_path=shape)
     if ds is not None:
-        from .io import write_results
+        from pshell.io import write_results
 
         write_results(ds, output, shape_data, shape)
         _say(format_solve(ds))
@@ -232,7 +232,7 @@ def cmd_solve(args) -> int:
 
 
 def _model_options(args, rule: str):
-    from .options import ImperfectionOptions, MeshOptions, ShellOptions
+    from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 
     shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
                          poisson_rule=rule, fixed_modulus=args.fixed_modulus,
@@ -245,7 +245,7 @@ def _model_options(args, rule: str):
 def cmd_buckle(args) -> int:
     from petsc4py import PETSc
 
-    from .buckle_job import format_buckle, run_buckle
+    from pshell.jobs.buckle import format_buckle, run_buckle
 
     output, shape = _output_paths(args)
     if not 1 <= args.nev <= 2000:
@@ -256,7 +256,7 @@ def cmd_buckle(args) -> int:
     ds, shape_data = run_buckle(shell, mesh, imp, args.nev, PETSc.COMM_WORLD,
                                 cluster_tol=args.cluster_tol, method=args.eigensolver)
     if ds is not None:
-        from .io import write_results
+        from pshell.io import write_results
 
         write_results(ds, output, shape_data, shape)
         _say(format_buckle(ds))
@@ -266,8 +266,8 @@ def cmd_buckle(args) -> int:
 def cmd_run(args) -> int:
     from petsc4py import PETSc
 
-    from .config import load_config
-    from .run_job import format_run, run_continuation
+    from pshell.config import load_config
+    from pshell.jobs.run import format_run, run_continuation
 
     cfg = load_config(args.config, args.set)
     output = args.output or os.path.splitext(args.config)[0] + ".nc"
@@ -279,7 +279,7 @@ def cmd_run(args) -> int:
         if progress is not None:
             progress.close()
     if ds is not None:
-        from .io import write_run
+        from pshell.io import write_run
 
         write_run(ds, output, shapes)
         _say(format_run(ds))
@@ -311,7 +311,7 @@ class _Progress:
 
 
 def cmd_diagram(args) -> int:
-    from .diagram import check_axes, default_x, plot_diagram
+    from pshell.plots.diagram import check_axes, default_x, plot_diagram
 
     _check_figure(args.output)
     ds = _load(args.file)
@@ -361,9 +361,9 @@ def format_solve(ds) -> str:
 def cmd_sweep(args) -> int:
     from petsc4py import PETSc
 
-    from .sweep import load_sweep, parse_part
-    from .sweep_merge import format_sweep, write_merged
-    from .sweep_run import run_sweep
+    from pshell.sweeps.merge import format_sweep, write_merged
+    from pshell.sweeps.run import run_sweep
+    from pshell.sweeps.spec import load_sweep, parse_part
 
     spec = load_sweep(args.spec)
     part = parse_part(args.part)
@@ -432,10 +432,10 @@ def _hms(seconds: float) -> str:
 
 
 def cmd_plot_pc(args) -> int:
-    from .pc_plot import plot_pc, select
+    from pshell.plots.pc import plot_pc, select
 
     _check_figure(args.output)
-    from .sweep_merge import combine_sweeps, is_sweep
+    from pshell.sweeps.merge import combine_sweeps, is_sweep
 
     parts = []
     for path in args.files:
@@ -455,19 +455,19 @@ def cmd_plot_pc(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .sweep_merge import format_sweep, is_sweep
+    from pshell.sweeps.merge import format_sweep, is_sweep
 
     ds = _load(args.file)
     if is_sweep(ds):
         _say(format_sweep(ds))
     elif "n_negative" in ds and "step" in ds.dims:
-        from .run_job import format_run
+        from pshell.jobs.run import format_run
 
         _say(format_run(ds))
     elif "control" in ds.attrs and "w_mean" in ds:
         _say(format_solve(ds))
     elif "mode" in ds.dims and "degree" in ds:
-        from .buckle_job import format_buckle
+        from pshell.jobs.buckle import format_buckle
 
         _say(format_buckle(ds))
     else:
@@ -476,7 +476,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .demo import run_demo
+    from pshell.demo import run_demo
 
     run_demo(level=args.level, out=args.out, say=_say)
     return 0
@@ -506,7 +506,7 @@ def main(argv: list[str] | None = None) -> int:
                             format="%(name)s: %(message)s")
     else:
         logging.disable(logging.CRITICAL)  # one reporter: warnings come from rank 0 only
-    from .static import SolveError
+    from pshell.jobs.static import SolveError
 
     try:
         return int(args.func(args) or 0)

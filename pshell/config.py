@@ -55,9 +55,8 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 
 from continuation import ContinuationOptions, OptionsError
-
-from .errors import InputError
-from .options import ImperfectionOptions, MeshOptions, ShellOptions
+from pshell.errors import InputError
+from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 
 CONT_FIELDS = {f.name for f in fields(ContinuationOptions)} - {
     "mu_min", "mu_max", "direction", "target_name", "target_value", "detect_events"}

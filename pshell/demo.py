@@ -12,10 +12,10 @@ import os
 
 from petsc4py import PETSc
 
-from .config import build_config
-from .diagram import plot_diagram
-from .io import write_run
-from .run_job import format_run, run_continuation
+from pshell.config import build_config
+from pshell.io import write_run
+from pshell.jobs.run import format_run, run_continuation
+from pshell.plots.diagram import plot_diagram
 
 DEMO_TABLE = {
     "shell": {"slenderness": 50.0, "lam": 1.0},

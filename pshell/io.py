@@ -39,7 +39,7 @@ def provenance() -> dict[str, str]:
     """Package and library versions and the command line."""
     from petsc4py import PETSc
 
-    from . import __version__
+    from pshell import __version__
 
     major, minor, sub = PETSc.Sys.getVersion()
     return {"pshell_version": __version__, "petsc_version": f"{major}.{minor}.{sub}",

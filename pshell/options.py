@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
-from .material import Material, validate_slenderness
+from pshell.errors import InputError
+from pshell.shell.material import Material, validate_slenderness
 
 #: eigensolvers of linear buckling (``pshell buckle --eigensolver``; the first is the default)
 EIGENSOLVERS = ("block", "krylovschur")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from pshell.model import build_model
 from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+from pshell.shell.model import build_model
 
 
 def make_model(comm=None, level=2, slenderness=50.0, lam=1.0, sigma=0.0, seed=0,

@@ -7,8 +7,8 @@ from petsc4py import PETSc
 from test_inertia import _dist_matrix
 
 from helpers import make_model
-from pshell.buckling import linear_buckling
-from pshell.problems import PressureControl
+from pshell.problems.buckling import linear_buckling
+from pshell.problems.controls import PressureControl
 from stability.block import BLOCK_DEFAULTS, lowest_positive
 from stability.inertia import Factorization
 

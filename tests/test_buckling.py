@@ -6,10 +6,11 @@ import pytest
 from petsc4py import PETSc
 
 from helpers import make_model
-from pshell.buckle_job import analytic_spectrum, run_buckle
-from pshell.buckling import linear_buckling
+from pshell.analysis.modes import analytic_spectrum
+from pshell.jobs.buckle import run_buckle
 from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
-from pshell.problems import PressureControl
+from pshell.problems.buckling import linear_buckling
+from pshell.problems.controls import PressureControl
 from stability.inertia import inertia
 
 pytestmark = pytest.mark.mpi

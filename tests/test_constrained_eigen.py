@@ -7,7 +7,7 @@ import scipy.linalg as sla
 from petsc4py import PETSc
 
 from helpers import make_model
-from pshell.problems import PressureControl, VolumeControl
+from pshell.problems.controls import PressureControl, VolumeControl
 from stability.eigen import eigenpairs
 
 

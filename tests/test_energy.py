@@ -6,10 +6,10 @@ import pytest
 from petsc4py import PETSc
 
 from helpers import make_model, set_natural
-from pshell import kernels
-from pshell import reference_kernels as ref
-from pshell.assembly import ShellAssembler
-from pshell.problems import PressureControl, VolumeControl
+from pshell.problems.controls import PressureControl, VolumeControl
+from pshell.shell import kernels
+from pshell.shell import reference_kernels as ref
+from pshell.shell.assembly import ShellAssembler
 
 
 def _local_terms(model, u):

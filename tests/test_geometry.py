@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from pshell import mesh as M
-from pshell.geometry import Spheroid, fit_control_points, material_frames, voigt_transform
-from pshell.patches import build_patches
+from pshell.shell import mesh as M
+from pshell.shell.geometry import Spheroid, fit_control_points, material_frames, voigt_transform
+from pshell.shell.patches import build_patches
 
 
 def _fit(mesh, target):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pshell.errors import InputError
-from pshell.material import Material, validate_slenderness
+from pshell.shell.material import Material, validate_slenderness
 
 
 def test_isotropic_limit():

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pshell import mesh as M
 from pshell.errors import InputError
+from pshell.shell import mesh as M
 
 
 @pytest.mark.parametrize("level", range(0, 5))

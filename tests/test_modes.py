@@ -3,8 +3,8 @@
 import numpy as np
 from scipy.special import sph_harm
 
-from pshell import mesh as M
-from stability.modes import classify, degree_spectrum
+from pshell.analysis.modes import classify, degree_spectrum
+from pshell.shell import mesh as M
 
 
 def _samples(level=4):

@@ -11,8 +11,8 @@ import pytest
 from petsc4py import PETSc
 
 from helpers import get_natural, make_model, set_natural
-from pshell.problems import PressureControl, VolumeControl
-from pshell.solve import solve_static
+from pshell.problems.controls import PressureControl, VolumeControl
+from pshell.problems.solve import solve_static
 
 pytestmark = pytest.mark.mpi
 
@@ -79,7 +79,7 @@ def _qd_by_gid(model):
 def test_reference_volume_and_limit_points_match():
     par, ser = _pair(level=3)
     assert abs(par.reference_volume - ser.reference_volume) < 1e-13
-    from pshell.model import limit_points
+    from pshell.shell.model import limit_points
 
     lp = limit_points(par, np.zeros_like(par.local.points))
     ls = limit_points(ser, np.zeros_like(ser.local.points))

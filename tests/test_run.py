@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from pshell.buckle_job import run_buckle
 from pshell.config import build_config, load_config, parse_override
 from pshell.errors import InputError
-from pshell.run_job import run_continuation
+from pshell.jobs.buckle import run_buckle
+from pshell.jobs.run import run_continuation
 
 
 def _cfg(control="pressure", level=3, sigma=0.001, seed=0, **cont):

@@ -5,8 +5,8 @@ import pytest
 from petsc4py import PETSc
 
 from helpers import make_model
-from pshell.problems import PressureControl, VolumeControl
-from pshell.solve import solve_static
+from pshell.problems.controls import PressureControl, VolumeControl
+from pshell.problems.solve import solve_static
 
 NU = 0.3
 
@@ -45,7 +45,7 @@ def test_orthotropic_spheroid(lam, prolate):
     """Equal biaxial membrane stress on a sphere strains the soft direction more:
     lam < 1 (soft zonal) elongates the shell along the polar axis, lam > 1 flattens it."""
     from pshell.io import spheroid_fit
-    from pshell.model import limit_points
+    from pshell.shell.model import limit_points
 
     model = make_model(PETSc.COMM_SELF, level=3, slenderness=50.0, lam=lam)
     p = 0.1 * model.shell.material.p_classical(50.0)
@@ -63,8 +63,8 @@ def test_constraint_forces_small_on_unstructured_mesh():
     """On an unsymmetric (gmsh) mesh the discrete pressure resultant is zero only up
     to the quadrature error of the closed-surface integral of n dA; the rigid-body
     multipliers absorb it and stay a tiny fraction of the load."""
-    from pshell.model import build_model
     from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+    from pshell.shell.model import build_model
 
     shell = ShellOptions(slenderness=50.0)
     model = build_model(shell, MeshOptions(kind="sphere", size=0.2), ImperfectionOptions(),

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from pshell import mesh as M
-from pshell import subdivision as sd
-from pshell.patches import build_patches, limit_matrix
+from pshell.shell import mesh as M
+from pshell.shell import subdivision as sd
+from pshell.shell.patches import build_patches, limit_matrix
 
 POINTS = [(0.1, 0.2), (0.3, 0.3), (0.6, 0.2), (0.2, 0.7), (0.05, 0.01), (0.45, 0.5)]
 

@@ -12,7 +12,7 @@ import xarray as xr
 
 from conftest import ROOT
 from pshell.errors import InputError
-from pshell.sweep import load_sweep, parse_part
+from pshell.sweeps.spec import load_sweep, parse_part
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1",
@@ -195,7 +195,7 @@ def test_groups_of_two_ranks_equal_one_rank_runs(tmp_path):
     """Two points on one group of 2 ranks and on two groups of 1 rank agree."""
     from petsc4py import PETSc
 
-    from pshell.sweep_run import run_sweep
+    from pshell.sweeps.run import run_sweep
 
     mpi = PETSc.COMM_WORLD.tompi4py()
     if mpi.size != 2:
@@ -237,7 +237,7 @@ def test_parts_of_a_job_array_complete_each_other(tmp_path):
     assert _pshell(["sweep", str(path), "--merge-only"]).returncode == 0
     ds = xr.load_dataset(tmp_path / "parts" / "sweep.nc")
     assert list(ds.status.values) == [1, 1, 1] and (ds.n_steps.values == 3).all()
-    from pshell.sweep_merge import combine_sweeps
+    from pshell.sweeps.merge import combine_sweeps
 
     both = combine_sweeps([partial, ds.isel(seed=[0, 2])])  # done wins over missing
     assert list(both.status.values) == [1, 1, 1] and both.attrs["n_done"] == 3

@@ -7,7 +7,7 @@ from petsc4py import PETSc
 from test_inertia import _dist_matrix
 
 from helpers import make_model
-from pshell.problems import PressureControl
+from pshell.problems.controls import PressureControl
 from stability.eigen import nearest_eigenvalues
 from stability.inertia import Factorization
 from stability.tracking import NearestTracker, free_rows

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from pshell.errors import InputError
 
 POISSON_RULES = ("pressure", "volume")
 FIXED_MODULI = ("meridional", "zonal", "geometric-mean")

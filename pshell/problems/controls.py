@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .assembly import ShellAssembler
-from .model import ShellModel, radial_displacement
+from pshell.shell.assembly import ShellAssembler
+from pshell.shell.model import ShellModel, radial_displacement
 
 N_RIGID = 6
 

@@ -5,49 +5,22 @@ Collective; returns the Dataset (dim ``mode``) and the mode shapes on rank 0.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict
 
 import numpy as np
 from petsc4py import PETSc
 
-from stability.modes import classify, degree_spectrum
-
-from .buckling import linear_buckling
-from .model import build_model, limit_points
-from .options import ImperfectionOptions, MeshOptions, ShellOptions
-from .problems import PressureControl
-
-
-def critical_degree(slenderness: float, nu: float) -> float:
-    """Degree of the lowest classical mode, ``l (l + 1) = sqrt(12 (1 - nu^2)) R/h``."""
-    lc = math.sqrt(12.0 * (1.0 - nu**2)) * slenderness
-    return 0.5 * (-1.0 + math.sqrt(1.0 + 4.0 * lc))
-
-
-def mode_radial_fields(model, problem, modes):
-    """Radial displacement of each mode at the owned quadrature points, unit norm."""
-    t = model.tables
-    geo0 = t.evaluate(model.local.points)
-    xq = geo0[:, :, 0].reshape(-1, 3)
-    dirs = xq / np.linalg.norm(xq, axis=1, keepdims=True)
-    dA = (np.linalg.norm(np.cross(geo0[:, :, 1], geo0[:, :, 2]), axis=-1)
-          * t.weights).reshape(-1)
-    if not modes:
-        return dirs, dA, np.empty((dirs.shape[0], 0))
-    n_points = model.local.points.shape[0]
-    # one sparse product evaluates every mode at every quadrature point
-    U = np.stack([problem.asm.local_displacement(v) for v in modes], axis=-1)
-    uq = (t.evaluation_matrix(n_points) @ U.reshape(n_points, -1)).reshape(-1, 3, len(modes))
-    return dirs, dA, np.einsum("iak,ia->ik", uq, dirs)
-
-
-def analytic_spectrum(slenderness: float, nu: float, degrees) -> np.ndarray:
-    """Shallow-shell classical spectrum ``p_l / p_ci = (L/Lc + Lc/L) / 2``."""
-    lc = math.sqrt(12.0 * (1.0 - nu**2)) * slenderness
-    L = np.asarray(degrees, dtype=float) * (np.asarray(degrees, dtype=float) + 1.0)
-    return 0.5 * (L / lc + lc / L)
+from pshell.analysis.modes import (
+    classify,
+    critical_degree,
+    degree_spectrum,
+    mode_radial_fields,
+)
+from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+from pshell.problems.buckling import linear_buckling
+from pshell.problems.controls import PressureControl
+from pshell.shell.model import build_model, limit_points
 
 
 def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: ImperfectionOptions,
@@ -55,11 +28,11 @@ def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
                method: str = "block"):
     """Linear buckling of a pressure-loaded shell; ``(dataset, shapes)`` on rank 0.
 
-    ``method``: the eigensolver, see :func:`pshell.buckling.linear_buckling`.
+    ``method``: the eigensolver, see :func:`pshell.problems.buckling.linear_buckling`.
     """
     import xarray as xr
 
-    from .io import provenance
+    from pshell.io import provenance
 
     t0 = time.perf_counter()
     model = build_model(shell, mesh, imperfection, comm)

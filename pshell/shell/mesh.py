@@ -3,7 +3,7 @@
 A mesh here is a pair ``(points, triangles)``: ``points`` (n, 3) float,
 ``triangles`` (m, 3) int, every triangle counter-clockwise seen from outside
 (normals point outward).  All functions are serial; distribution over ranks is
-done by :mod:`pshell.distributed`.
+done by :mod:`pshell.shell.distributed`.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .subdivision import loop_beta
+from pshell.errors import InputError
+from pshell.shell.subdivision import loop_beta
 
 MAX_VALENCE = 12
 

@@ -29,8 +29,8 @@ import os
 
 import numpy as np
 
-from .sweep import SweepSpec
-from .sweep_run import MERGED, point_path, read_attrs
+from pshell.sweeps.points import MERGED, point_path, read_attrs
+from pshell.sweeps.spec import SweepSpec
 
 STATUS = ("missing", "done", "failed")
 
@@ -66,7 +66,7 @@ def merge_sweep(spec: SweepSpec, out: str):
     """The merged Dataset of the point files in ``out`` (not written)."""
     import xarray as xr
 
-    from .io import provenance
+    from pshell.io import provenance
 
     shape = spec.shape
     n = len(spec.points)
@@ -137,7 +137,7 @@ def merge_sweep(spec: SweepSpec, out: str):
 
 def write_merged(spec: SweepSpec, out: str):
     """Merge and write ``out/sweep.nc`` atomically; the Dataset."""
-    from .io import atomic_path
+    from pshell.io import atomic_path
 
     ds = merge_sweep(spec, out)
     with atomic_path(os.path.join(out, MERGED)) as tmp:

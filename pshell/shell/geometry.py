@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .errors import InputError
-from .patches import PatchTables, limit_matrix
+from pshell.errors import InputError
+from pshell.shell.patches import PatchTables, limit_matrix
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,7 @@ def voigt_transform(A1: np.ndarray, A2: np.ndarray, em: np.ndarray,
 def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
                     thickness: float, factor: np.ndarray,
                     axis: np.ndarray) -> np.ndarray:
-    """Per-quadrature-point reference data for :mod:`pshell.kernels`.
+    """Per-quadrature-point reference data for :mod:`pshell.shell.kernels`.
 
     Parameters
     ----------
@@ -165,7 +165,7 @@ def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
         ``dA = |A_1 x A_2|``), ``A_ab = A_a . A_b`` and ``B_ab = A_a,b . N``
         in the order (11, 22, 12).
     """
-    from .kernels import QD_A, QD_B, QD_CB, QD_CM, QD_SIZE
+    from pshell.shell.kernels import QD_A, QD_B, QD_CB, QD_CM, QD_SIZE
 
     geo = tables.evaluate(X)
     xq, A1, A2 = geo[:, :, 0], geo[:, :, 1], geo[:, :, 2]

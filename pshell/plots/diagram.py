@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from pshell.errors import InputError
 
 LABELS = {"pressure_over_pci": "p / p_ci", "dV_over_V0": "ΔV / V0",
           "max_deflection_over_h": "largest inward deflection / h",
@@ -47,7 +47,7 @@ def plot_diagram(ds, path: str, x: str | None = None, y: str = "pressure_over_pc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import atomic_path
+    from pshell.io import atomic_path
 
     x = x or default_x(ds)
     check_axes(ds, x, y)

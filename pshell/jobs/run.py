@@ -27,12 +27,10 @@ import numpy as np
 from petsc4py import PETSc
 
 from continuation import Continuation
-from stability.modes import classify, degree_spectrum
-
-from .buckle_job import critical_degree, mode_radial_fields
-from .config import RunConfig, with_bounds
-from .model import build_model, limit_points
-from .problems import PressureControl, VolumeControl
+from pshell.analysis.modes import classify, critical_degree, degree_spectrum, mode_radial_fields
+from pshell.config import RunConfig, with_bounds
+from pshell.problems.controls import PressureControl, VolumeControl
+from pshell.shell.model import build_model, limit_points
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +63,7 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
 
     branch = cont.run(problem.create_vec(), mu0, callback=on_point)
     if not branch.points:
-        from .static import SolveError
+        from pshell.jobs.static import SolveError
 
         raise SolveError("the unloaded state did not converge (first point of the path)")
     events = _event_modes(model, problem, branch, cfg)
@@ -115,7 +113,7 @@ def _event_modes(model, problem, branch, cfg):
 
 
 def _dataset(branch, cfg: RunConfig, model, problem, p_ci, events, wall):
-    from .io import provenance
+    from pshell.io import provenance
 
     mat = cfg.shell.material
     p_stiff = mat.p_stiff(cfg.shell.slenderness)

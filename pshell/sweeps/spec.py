@@ -38,8 +38,8 @@ import os
 import re
 from dataclasses import dataclass
 
-from .config import SCHEMA, RunConfig, build_config, check_key, read_table
-from .errors import InputError
+from pshell.config import SCHEMA, RunConfig, build_config, check_key, read_table
+from pshell.errors import InputError
 
 SPEC_KEYS = ("base", "axes", "set")
 

@@ -14,11 +14,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from petsc4py import PETSc
 
-from .errors import InputError
-from .model import build_model, limit_points
-from .options import ImperfectionOptions, MeshOptions, ShellOptions
-from .problems import PressureControl, VolumeControl
-from .solve import solve_static
+from pshell.errors import InputError
+from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+from pshell.problems.controls import PressureControl, VolumeControl
+from pshell.problems.solve import solve_static
+from pshell.shell.model import build_model, limit_points
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ def run_static(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
     """
     import xarray as xr
 
-    from .io import provenance, spheroid_fit
+    from pshell.io import provenance, spheroid_fit
 
     t0 = time.perf_counter()
     model = build_model(shell, mesh, imperfection, comm)

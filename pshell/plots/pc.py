@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 
-from .errors import InputError
+from pshell.errors import InputError
 
 PLOT_DIMS = ("lam", "slenderness", "seed")
 
@@ -120,7 +120,7 @@ def plot_pc(ds, path: str) -> None:
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=7, ncol=2)
     fig.suptitle(ds.attrs.get("title", "pshell sweep"), fontsize=10)
-    from .io import atomic_path
+    from pshell.io import atomic_path
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=130, format=path.rsplit(".", 1)[-1])

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import QD_A, QD_B, QD_CB, QD_CM
+from pshell.shell.kernels import QD_A, QD_B, QD_CB, QD_CM
 
 
 def _slot_gradient(S: np.ndarray, qd: np.ndarray, wv: np.ndarray) -> np.ndarray:

@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from . import kernels
-from .distributed import LocalMesh
-from .patches import PatchTables
+from pshell.shell import kernels
+from pshell.shell.distributed import LocalMesh
+from pshell.shell.patches import PatchTables
 
 
 def _vertex_pattern(tables: PatchTables, n_local: int):
@@ -83,7 +83,7 @@ class ShellAssembler:
         Patches of the owned cells (local vertex indices).
     qd
         Reference quadrature data of the owned cells
-        (:func:`pshell.geometry.quadrature_data`).
+        (:func:`pshell.shell.geometry.quadrature_data`).
     n_extra
         Number of border unknowns after the displacements.
     """

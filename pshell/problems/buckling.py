@@ -23,12 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
+from pshell.options import EIGENSOLVERS
+from pshell.problems.controls import PressureControl
 from stability.block import lowest_positive
 from stability.eigen import EigenResult, eigenpairs
 from stability.inertia import Factorization
-
-from .options import EIGENSOLVERS
-from .problems import PressureControl
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +49,7 @@ def linear_buckling(problem: PressureControl, nev: int, p_scale: float,
     pencil), which is not the collapse studied here.  ``method``: one of
     :data:`pshell.options.EIGENSOLVERS`.
     """
-    from .errors import InputError
+    from pshell.errors import InputError
 
     if method not in EIGENSOLVERS:
         raise InputError(f"eigensolver must be one of {', '.join(EIGENSOLVERS)}, "

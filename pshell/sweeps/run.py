@@ -34,43 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .sweep import SweepPoint, SweepSpec
+from pshell.errors import InputError
+from pshell.sweeps.points import POINTS, point_path, point_status
+from pshell.sweeps.spec import SweepPoint, SweepSpec
 
 log = logging.getLogger(__name__)
 
-POINTS = "points"
 RUNNING = ".running"
-MERGED = "sweep.nc"
 #: a temporary file older than this (s) is left from a killed writer (a write takes < 1 s)
 STALE_TMP_S = 600.0
-
-
-def point_path(out: str, point: SweepPoint) -> str:
-    """The result file of ``point`` in the output folder ``out``."""
-    return os.path.join(out, POINTS, point.slug + ".nc")
-
-
-def point_status(out: str, point: SweepPoint) -> str:
-    """``"done"``, ``"failed"`` or ``"missing"`` (no file, or one for another config)."""
-    path = point_path(out, point)
-    if not os.path.exists(path):
-        return "missing"
-    attrs = read_attrs(path)
-    if attrs is None or attrs.get("sweep_config_hash") != point.config_hash:
-        return "missing"
-    return str(attrs.get("sweep_status", "missing"))
-
-
-def read_attrs(path: str) -> dict | None:
-    """The global attributes of a netCDF file (``None`` if unreadable)."""
-    import netCDF4
-
-    try:
-        with netCDF4.Dataset(path) as nc:
-            return {k: nc.getncattr(k) for k in nc.ncattrs()}
-    except OSError:
-        return None
 
 
 @dataclass(frozen=True)
@@ -159,7 +131,7 @@ def _prepare(spec: SweepSpec, out: str, resume: bool, part: tuple[int, int]):
 def _failure(point: SweepPoint, spec: SweepSpec, error: str, wall: float, n_ranks: int):
     import xarray as xr
 
-    from .io import provenance
+    from pshell.io import provenance
 
     return xr.Dataset(attrs={**_point_attrs(point, spec, "failed"), "error": error,
                              "wall_time_s": wall, "n_ranks": n_ranks, **provenance()})
@@ -176,8 +148,8 @@ def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callbac
     """Run one point on ``group`` (mpi4py communicator); its status."""
     from petsc4py import PETSc
 
-    from .io import write_run
-    from .run_job import run_continuation
+    from pshell.io import write_run
+    from pshell.jobs.run import run_continuation
 
     mark = os.path.join(out, RUNNING, point.slug)
     if group.rank == 0:
@@ -206,7 +178,7 @@ def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callbac
         if errors:
             log.warning("point %s failed: %s", point.slug, errors[0])
             try:
-                from .io import atomic_path
+                from pshell.io import atomic_path
 
                 with atomic_path(path) as tmp:
                     _failure(point, spec, errors[0], time.perf_counter() - t0,
@@ -252,7 +224,7 @@ def run_sweep(spec: SweepSpec, comm, out: str, ranks_per_run: int = 1, resume: b
     n_failed : int
         Points of this session that did not end ``done`` (every rank).
     """
-    from .sweep_merge import write_merged
+    from pshell.sweeps.merge import write_merged
 
     mpi = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
     if ranks_per_run < 1 or mpi.size % ranks_per_run:

@@ -1,7 +1,7 @@
 """Element patches, quadrature and precomputed basis tables.
 
 For every triangle of a control mesh this module gathers its Loop patch
-(:func:`pshell.subdivision.patch_order`), and for every valence present and
+(:func:`pshell.shell.subdivision.patch_order`), and for every valence present and
 every quadrature point it tabulates the exact limit basis and its first and
 second parametric derivatives once.  Evaluation of the limit surface at all
 quadrature points is then one batched contraction.
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .mesh import NextCCW, valences
-from .subdivision import limit_weight, patch_basis, patch_order
+from pshell.shell.mesh import NextCCW, valences
+from pshell.shell.subdivision import limit_weight, patch_basis, patch_order
 
 #: Symmetric quadrature rules on the reference triangle {v, w >= 0, v + w <= 1}
 #: (weights sum to its area 1/2): name -> (points (q, 2), weights (q,)).

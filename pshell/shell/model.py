@@ -17,12 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
-from . import mesh as meshmod
-from .distributed import LocalMesh, distribute_mesh
-from .errors import InputError
-from .geometry import Spheroid, fit_control_points, quadrature_data
-from .options import ImperfectionOptions, MeshOptions, ShellOptions
-from .patches import PatchTables, build_patches, limit_matrix
+from pshell.errors import InputError
+from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+from pshell.shell import mesh as meshmod
+from pshell.shell.distributed import LocalMesh, distribute_mesh
+from pshell.shell.geometry import Spheroid, fit_control_points, quadrature_data
+from pshell.shell.patches import PatchTables, build_patches, limit_matrix
 
 log = logging.getLogger(__name__)
 
@@ -164,7 +164,7 @@ def limit_points(model: ShellModel, u_local: np.ndarray) -> np.ndarray | None:
     Returns ``(n_vertices, 2, 3)`` (reference, displacement) in original
     vertex order on rank 0, ``None`` elsewhere.
     """
-    from .distributed import gather_natural
+    from pshell.shell.distributed import gather_natural
 
     X = model.local.points
     own = model.local.owned_vertices

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from petsc4py import PETSc
 
-from .options import apply_petsc_defaults
+from pshell.options import apply_petsc_defaults
 
 log = logging.getLogger(__name__)
 

@@ -17,6 +17,8 @@ Works on distributed samples (each rank passes its own points).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from mpi4py import MPI
 
@@ -119,3 +121,33 @@ def classify(spectrum: np.ndarray, norm2: np.ndarray, cap_share: np.ndarray):
     where = np.where(cap_share > 0.6, "polar cap",
                      np.where(cap_share < 0.1, "equatorial band", "spread"))
     return degree, fraction, where
+
+
+def critical_degree(slenderness: float, nu: float) -> float:
+    """Degree of the lowest classical mode, ``l (l + 1) = sqrt(12 (1 - nu^2)) R/h``."""
+    lc = math.sqrt(12.0 * (1.0 - nu**2)) * slenderness
+    return 0.5 * (-1.0 + math.sqrt(1.0 + 4.0 * lc))
+
+
+def mode_radial_fields(model, problem, modes):
+    """Radial displacement of each mode at the owned quadrature points, unit norm."""
+    t = model.tables
+    geo0 = t.evaluate(model.local.points)
+    xq = geo0[:, :, 0].reshape(-1, 3)
+    dirs = xq / np.linalg.norm(xq, axis=1, keepdims=True)
+    dA = (np.linalg.norm(np.cross(geo0[:, :, 1], geo0[:, :, 2]), axis=-1)
+          * t.weights).reshape(-1)
+    if not modes:
+        return dirs, dA, np.empty((dirs.shape[0], 0))
+    n_points = model.local.points.shape[0]
+    # one sparse product evaluates every mode at every quadrature point
+    U = np.stack([problem.asm.local_displacement(v) for v in modes], axis=-1)
+    uq = (t.evaluation_matrix(n_points) @ U.reshape(n_points, -1)).reshape(-1, 3, len(modes))
+    return dirs, dA, np.einsum("iak,ia->ik", uq, dirs)
+
+
+def analytic_spectrum(slenderness: float, nu: float, degrees) -> np.ndarray:
+    """Shallow-shell classical spectrum ``p_l / p_ci = (L/Lc + Lc/L) / 2``."""
+    lc = math.sqrt(12.0 * (1.0 - nu**2)) * slenderness
+    L = np.asarray(degrees, dtype=float) * (np.asarray(degrees, dtype=float) + 1.0)
+    return 0.5 * (L / lc + lc / L)
