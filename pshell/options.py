@@ -144,3 +144,33 @@ class ImperfectionOptions:
             return np.ones(cell_gid.size)
         z = np.random.default_rng(self.seed).standard_normal(n_cells_global)
         return np.exp(self.sigma * z[cell_gid])
+
+
+@dataclass(frozen=True)
+class ContactOptions:
+    """Self-contact penalty (:mod:`pshell.shell.contact`).
+
+    ``stiffness``: dimensionless ``kappa`` in ``k = kappa p_ci / (2 pi delta^3)``
+    (the sheets carry ``p_ci`` at a gap ``delta (1 - kappa^(-1/3))``);
+    ``range_factor``: ``delta = max(h, range_factor * sample spacing)``;
+    ``exclusion``: pairs closer than ``exclusion * delta`` in the reference
+    configuration never interact; ``margin``: candidate pairs are kept within
+    ``(1 + margin) delta``; ``enabled``: False switches contact off.
+    """
+
+    enabled: bool = True
+    stiffness: float = 1000.0
+    range_factor: float = 2.0
+    exclusion: float = 4.0
+    margin: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise InputError(f"contact enabled must be true or false, got {self.enabled!r}")
+        for name, low, high in (("stiffness", 1.0, 1e9), ("range_factor", 0.5, 10.0),
+                                ("exclusion", 1.5, 100.0), ("margin", 0.05, 5.0)):
+            v = getattr(self, name)
+            if (not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v)
+                    or not low <= v <= high):
+                raise InputError(f"contact {name} must be a number in [{low:g}, {high:g}], "
+                                 f"got {v!r}")

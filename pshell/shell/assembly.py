@@ -170,14 +170,24 @@ class ShellAssembler:
         return self._vals
 
     # ------------------------------------------------------------------ matrix
-    def create_matrix(self) -> PETSc.Mat:
-        """MPIAIJ matrix with the exact pattern (shell blocks + dense border)."""
+    def create_matrix(self, extra: tuple[np.ndarray, np.ndarray] | None = None) -> PETSc.Mat:
+        """MPIAIJ matrix with the exact pattern (shell blocks + dense border).
+
+        ``extra``: more couplings, as global vertex numbers ``(rows, cols)``
+        found on this rank (any owner), e.g. the self-contact pairs.
+        """
         mpi = self.comm.tompi4py()
         loc = self.local
         vg = loc.vertex_global
         vr = np.repeat(np.arange(self.n_local_vertices), np.diff(self.vrowptr))
         grow, gcol = vg[vr], vg[self.vcols]
         owner = loc.vertex_owner[vr]
+        if extra is not None and extra[0].size:
+            starts = np.array([r[0] for r in mpi.allgather(loc.vertex_range)])
+            erow, ecol = np.asarray(extra[0]), np.asarray(extra[1])
+            grow = np.concatenate([grow, erow])
+            gcol = np.concatenate([gcol, ecol])
+            owner = np.concatenate([owner, np.searchsorted(starts, erow, side="right") - 1])
         send = [None] * mpi.size
         for r in range(mpi.size):
             if r != mpi.rank:

@@ -1,0 +1,169 @@
+"""The collapse of a shell under volume control (matplotlib, no MPI).
+
+Left: the pressure ``p / p_ci`` against the removed volume ``ΔV / V0``, with
+the jumps of the path (snap-throughs) marked by vertical dotted lines.
+Right: the energy ``U = U_membrane + U_bending + U_contact`` against
+``ΔV / V0`` on log–log axes (only points with ``ΔV / V0 > 0`` and ``U > 0``),
+with its three parts as thin lines (contact only where it is positive) and,
+when the run carries one, the power-law fit ``U ≈ a (ΔV / V0)^β`` over its
+window, labelled with ``β`` and its standard error.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from pshell.errors import InputError
+from pshell.plots.diagram import LABELS
+
+REQUIRED = ("dV_over_V0", "pressure_over_pci", "energy_membrane", "energy_bending",
+            "energy_contact")
+PARTS = (("energy_membrane", "membrane", "C1"), ("energy_bending", "bending", "C2"),
+         ("energy_contact", "contact", "C4"))
+
+
+def check_collapse(ds) -> None:
+    """Raise InputError unless ``ds`` has the per-step variables of a collapse run."""
+    missing = [k for k in REQUIRED if k not in ds.variables or ds[k].dims != ("step",)]
+    if missing:
+        where = ds.encoding.get("source") or "the dataset"
+        raise InputError(f"{where} is not a collapse run (no {'/'.join(missing)} per step)")
+
+
+def _finite_attr(attrs, name: str) -> float | None:
+    """``attrs[name]`` as a float when present and finite, else None."""
+    try:
+        val = float(attrs[name])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return val if math.isfinite(val) else None
+
+
+def energy_fit(attrs) -> tuple[float, float | None, float, float, float] | None:
+    """``(beta, stderr, prefactor, x_min, x_max)`` of the run's fit, or None.
+
+    None unless ``energy_beta``, ``energy_fit_prefactor``, ``energy_fit_min``
+    and ``energy_fit_max`` are present and finite with
+    ``0 < x_min < x_max`` and a positive prefactor; the standard error
+    (``energy_beta_stderr``) is None when absent or not finite.
+    """
+    beta = _finite_attr(attrs, "energy_beta")
+    a = _finite_attr(attrs, "energy_fit_prefactor")
+    lo = _finite_attr(attrs, "energy_fit_min")
+    hi = _finite_attr(attrs, "energy_fit_max")
+    if beta is None or a is None or lo is None or hi is None:
+        return None
+    if not (0 < lo < hi and a > 0):
+        return None
+    return beta, _finite_attr(attrs, "energy_beta_stderr"), a, lo, hi
+
+
+def _title(attrs) -> str:
+    """A default title from the run's shell parameters (those present)."""
+    parts = ["collapse"]
+    for key, fmt in (("shell_slenderness", "R/h = {:g}"), ("shell_lam", "λ = {:g}"),
+                     ("imperfection_sigma", "σ = {:g}"), ("mesh_level", "level {}")):
+        if key in attrs:
+            parts.append(fmt.format(attrs[key]))
+    return ", ".join(parts)
+
+
+def plot_collapse(ds, path: str, title: str | None = None) -> None:
+    """Draw the pressure and energy of a collapse run into ``path`` (atomically).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A collapse run: dimension ``step`` with ``dV_over_V0`` (removed volume
+        over the initial volume, dimensionless), ``pressure_over_pci``
+        (pressure over the classical critical pressure) and the energies
+        ``energy_membrane``, ``energy_bending``, ``energy_contact`` (units of
+        ``E R³``); optionally dimension ``jump`` with ``jump_dV_over_V0`` and
+        the attributes ``energy_beta``, ``energy_beta_stderr``,
+        ``energy_fit_prefactor``, ``energy_fit_min``, ``energy_fit_max`` of a
+        fit ``U ≈ prefactor (ΔV / V0)^β`` over ``[fit_min, fit_max]``.
+    path : str
+        Output image, written under a temporary name and renamed; the format
+        is taken from the suffix (PNG when there is none).
+    title : str, optional
+        Figure title; by default built from the shell parameters.
+
+    Raises
+    ------
+    InputError
+        ``ds`` lacks the per-step variables of a collapse run, or the suffix
+        of ``path`` is not an image format matplotlib writes.
+    """
+    check_collapse(ds)
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pshell.io import atomic_path
+
+    x = np.asarray(ds["dV_over_V0"].values, dtype=np.float64)
+    p = np.asarray(ds["pressure_over_pci"].values, dtype=np.float64)
+    parts = {k: np.asarray(ds[k].values, dtype=np.float64) for k, _, _ in PARTS}
+    U = sum(parts.values())
+    jumps = np.array([], dtype=np.float64)
+    if "jump_dV_over_V0" in ds.variables and ds["jump_dV_over_V0"].dims == ("jump",):
+        jumps = np.asarray(ds["jump_dV_over_V0"].values, dtype=np.float64)
+        jumps = jumps[np.isfinite(jumps)]
+
+    fig, (axp, axe) = plt.subplots(1, 2, figsize=(11.0, 4.6))
+
+    axp.plot(x, p, "-o", color="C0", lw=1.2, ms=2.5)
+    for k, xj in enumerate(jumps):
+        axp.axvline(xj, ls=":", color="C3", lw=1.0, label="jump" if k == 0 else None)
+    axp.set_xlabel(LABELS["dV_over_V0"])
+    axp.set_ylabel(LABELS["pressure_over_pci"])
+    axp.grid(alpha=0.3)
+    if jumps.size:
+        axp.legend(fontsize=8, loc="best")
+
+    ok = np.isfinite(x) & np.isfinite(U) & (x > 0) & (U > 0)
+    if np.any(ok):
+        axe.plot(x[ok], U[ok], "-o", color="C0", lw=1.4, ms=2.5, label="total")
+        for key, name, colour in PARTS:
+            part = parts[key]
+            pos = ok & np.isfinite(part) & (part > 0)
+            if np.any(pos):
+                axe.plot(x, np.where(pos, part, np.nan), "-", color=colour, lw=0.8,
+                         label=name)
+        for xj in jumps[jumps > 0]:
+            axe.axvline(xj, ls=":", color="C3", lw=0.8)
+        fit = energy_fit(ds.attrs)
+        if fit is not None:
+            beta, se, a, lo, hi = fit
+            xf = np.geomspace(lo, hi, 50)
+            text = f"β = {beta:.2f}" + (f" ± {se:.2f}" if se is not None else "")
+            axe.plot(xf, a * xf**beta, "--", color="k", lw=1.2, label=text)
+        axe.set_xscale("log")
+        axe.set_yscale("log")
+        axe.legend(fontsize=8, loc="lower right")
+    else:
+        axe.text(0.5, 0.5, "no points with ΔV/V0 > 0 and U > 0", ha="center", va="center",
+                 transform=axe.transAxes, fontsize=9)
+    axe.set_xlabel(LABELS["dV_over_V0"])
+    axe.set_ylabel("energy / (E R³)")
+    axe.grid(alpha=0.3, which="both")
+
+    title = _title(ds.attrs) if title is None else title
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    if fmt not in fig.canvas.get_supported_filetypes():
+        plt.close(fig)
+        raise InputError(f"{path}: unsupported image format {fmt!r} (allowed: "
+                         f"{', '.join(sorted(fig.canvas.get_supported_filetypes()))})")
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=130, format=fmt)
+    finally:
+        plt.close(fig)

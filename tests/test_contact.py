@@ -1,0 +1,194 @@
+"""Self-contact penalty: C^2 potential, Taylor tests of gradient and Hessian on a
+pancaked sphere (active pairs), symmetry, search against brute force, and the
+problem with contact (serial and 2 ranks)."""
+
+import math
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from helpers import get_natural, make_model, set_natural
+from pshell.options import ContactOptions
+from pshell.problems.collapse import CollapseProblem
+from pshell.shell.contact import brute_force_min_gap, phi_derivatives
+
+
+def test_potential_is_c2_at_the_range_and_derivatives_match():
+    delta, k = 0.3, 2.0
+    r = np.array([delta * (1 - 1e-9), delta, delta * 1.5])
+    f, f1, f2 = phi_derivatives(r, delta, k)
+    assert np.abs(f).max() < 1e-24 and np.abs(f1).max() < 1e-16 and np.abs(f2[1:]).max() == 0
+    r = np.linspace(0.05, 0.29, 25)
+    e = 1e-6
+    fp, _, _ = phi_derivatives(r + e, delta, k)
+    fm, _, _ = phi_derivatives(r - e, delta, k)
+    _, f1, f2 = phi_derivatives(r, delta, k)
+    f1p = phi_derivatives(r + e, delta, k)[1]
+    f1m = phi_derivatives(r - e, delta, k)[1]
+    assert np.allclose((fp - fm) / (2 * e), f1, rtol=1e-7)
+    assert np.allclose((f1p - f1m) / (2 * e), f2, rtol=1e-6)
+
+
+def _state(problem, squash, rng_seed=7):
+    loc = problem.model.local
+    mpi = loc.comm.tompi4py()
+    n = loc.n_vertices_global
+    X = np.zeros((n, 3))
+    X[loc.vertex_gid[loc.owned_vertices]] = loc.points[loc.owned_vertices]
+    mpi.Allreduce(X.copy(), X)
+    u = np.zeros_like(X)
+    u[:, 2] = -(1.0 - squash) * X[:, 2]
+    rng = np.random.default_rng(rng_seed)
+    u += 0.002 * rng.standard_normal(u.shape)
+    w = problem.create_vec()
+    set_natural(problem, w, u, np.zeros(problem.n_extra))
+    return w
+
+
+@pytest.fixture(scope="module")
+def pancake(comm):
+    model = make_model(comm, level=2, slenderness=50.0)
+    prob = CollapseProblem(model, ContactOptions())
+    w = _state(prob, 0.03)
+    assert prob.refresh(w)
+    return prob, w
+
+
+@pytest.mark.mpi
+def test_pancake_has_active_pairs_and_positive_energy(pancake):
+    prob, w = pancake
+    st = prob.contact.state(prob.asm.local_displacement(w))
+    assert st.n_active > 50 and st.energy > 0 and st.area > 0.5
+    assert st.min_distance < prob.contact.delta
+
+
+@pytest.mark.mpi
+def test_contact_gradient_taylor(pancake):
+    prob, w = pancake
+    c = prob.contact
+    rng = np.random.default_rng(3)
+    u0 = prob.asm.local_displacement(w)
+    v_nat = rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3
+    dv = prob.create_vec()
+    set_natural(prob, dv, v_nat, np.zeros(prob.n_extra))
+    g = prob.create_vec()
+    c.add_residual(u0, g)
+    slope = g.dot(dv)
+    e0 = c.state(u0).energy
+    errs = []
+    for eps in (1e-1, 5e-2, 2.5e-2):
+        w1 = w.copy()
+        w1.axpy(eps, dv)
+        e1 = c.state(prob.asm.local_displacement(w1)).energy
+        errs.append(abs(e1 - e0 - eps * slope))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert (orders > 1.8).all(), (errs, orders)
+
+
+@pytest.mark.mpi
+def test_contact_hessian_taylor_and_symmetry(pancake):
+    prob, w = pancake
+    c = prob.contact
+    rng = np.random.default_rng(4)
+    u0 = prob.asm.local_displacement(w)
+    v_nat = rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3
+    dv = prob.create_vec()
+    set_natural(prob, dv, v_nat, np.zeros(prob.n_extra))
+    A = prob.create_matrix()
+    A.zeroEntries()
+    A.assemble()
+    c.add_tangent(u0, A)
+    Adv = prob.create_vec()
+    A.mult(dv, Adv)
+    g0 = prob.create_vec()
+    c.add_residual(u0, g0)
+    errs = []
+    for eps in (1e-1, 5e-2, 2.5e-2):
+        w1 = w.copy()
+        w1.axpy(eps, dv)
+        g1 = prob.create_vec()
+        c.add_residual(prob.asm.local_displacement(w1), g1)
+        g1.axpy(-1.0, g0)
+        g1.axpy(-eps, Adv)
+        errs.append(g1.norm())
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert (orders > 1.8).all(), (errs, orders)
+    At = A.copy()
+    At.transpose()
+    At.axpy(-1.0, A)
+    assert At.norm() <= 1e-12 * A.norm()
+
+
+@pytest.mark.mpi
+def test_full_problem_tangent_taylor_with_contact(pancake):
+    prob, w = pancake
+    w = w.copy()
+    arr = w.getArray()
+    if prob.asm.is_last:
+        arr[-1] = 1e-4  # some pressure
+    mu = prob.V0 * 0.5
+    rng = np.random.default_rng(5)
+    dv = prob.create_vec()
+    set_natural(prob, dv, rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3,
+                rng.standard_normal(prob.n_extra) * 1e-4)
+    J = prob.create_matrix()
+    prob.jacobian(w, mu, J)
+    F0, F1, Jd = prob.create_vec(), prob.create_vec(), prob.create_vec()
+    prob.residual(w, mu, F0)
+    J.mult(dv, Jd)
+    errs = []
+    for eps in (1e-1, 5e-2, 2.5e-2):
+        w1 = w.copy()
+        w1.axpy(eps, dv)
+        prob.residual(w1, mu, F1)
+        F1.axpy(-1.0, F0)
+        F1.axpy(-eps, Jd)
+        errs.append(F1.norm())
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert (orders > 1.8).all(), (errs, orders)
+
+
+@pytest.mark.mpi
+def test_search_equals_brute_force(pancake):
+    prob, w = pancake
+    c = prob.contact
+    x = c.positions(prob.asm.local_displacement(w))
+    st = c.state(prob.asm.local_displacement(w))
+    brute = brute_force_min_gap(c.X, x, c.r_exclusion)
+    assert math.isclose(st.min_distance, brute, rel_tol=1e-12)
+
+
+def test_brute_force_gap_on_two_points_sets():
+    X = np.array([[0, 0, 1.0], [0, 0, -1.0], [0.01, 0, 1.0]])
+    x = np.array([[0, 0, 0.05], [0, 0, -0.05], [0.01, 0, 1.0]])
+    assert math.isclose(brute_force_min_gap(X, x, 0.5), 0.1, rel_tol=1e-12)
+    assert brute_force_min_gap(X, x, 5.0) == math.inf
+
+
+@pytest.mark.mpi
+def test_unloaded_sphere_has_no_contact(comm):
+    model = make_model(comm, level=2, slenderness=50.0)
+    prob = CollapseProblem(model)
+    w = prob.create_vec()
+    assert not prob.refresh(w)
+    st = prob.contact.state(prob.asm.local_displacement(w))
+    assert st.n_active == 0 and st.energy == 0.0 and st.min_distance == math.inf
+    _u, _e = get_natural(prob, w)
+
+
+def test_contact_options_are_validated():
+    from pshell.errors import InputError
+
+    for bad in ({"stiffness": 0.5}, {"range_factor": -1.0}, {"exclusion": 1.0},
+                {"margin": float("nan")}, {"enabled": 1}):
+        with pytest.raises(InputError):
+            ContactOptions(**bad)
+
+
+def test_contact_matrix_pattern_admits_couplings(pancake):
+    prob, w = pancake
+    A = prob.create_matrix()
+    assert A.getInfo()["nz_allocated"] > prob.asm.create_matrix().getInfo()["nz_allocated"]
+    A.destroy()
+    _ = PETSc
