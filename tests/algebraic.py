@@ -161,3 +161,60 @@ def double_pitchfork() -> DenseProblem:
 
     return DenseProblem(f, jac, lambda x, mu: np.array([-x[0], -x[1], 0.0, 0.0]), 4,
                         n_constraints=1, weights=[1, 1, 1, 0], b_diag=[1, 1, 1, 0])
+
+
+class EnergyProblem(DenseProblem):
+    """A :class:`DenseProblem` that also knows its stored energy ``E(x)``
+    (what the stable-path driver minimises)."""
+
+    def __init__(self, energy, *args, **kw):
+        super().__init__(*args, **kw)
+        self._energy = energy
+
+    def energy(self, w, mu):
+        return float(self._energy(self.gather(w)))
+
+
+def snap_spring(k=0.5) -> EnergyProblem:
+    """A bistable element ``x^4/4 - x^2/2`` in series with a spring ``k`` whose
+    far end ``y`` is prescribed (``y = mu``, multiplier ``lam``): unknowns
+    ``(x, y, lam)``, ``E = k/2 (y - x)^2 + x^4/4 - x^2/2``.  Equilibria
+    ``y = x + (x^3 - x)/k``; for ``k < 1`` stable while ``3 x^2 > 1 - k``: rising
+    from the left well the branch ends at the fold ``x* = -sqrt((1 - k)/3)``,
+    ``y* = x* + (x*^3 - x*)/k``, and the system snaps to the right well, to
+    ``x = -2 x*`` (the other root of ``x + (x^3 - x)/k = y*``)."""
+
+    def energy(x):
+        return 0.5 * k * (x[1] - x[0]) ** 2 + x[0] ** 4 / 4 - x[0] ** 2 / 2
+
+    def f(x, mu):
+        return np.array([-k * (x[1] - x[0]) + x[0] ** 3 - x[0], k * (x[1] - x[0]) + x[2],
+                         x[1] - mu])
+
+    def jac(x, mu):
+        return np.array([[k + 3 * x[0] ** 2 - 1, -k, 0.0], [-k, k, 1.0], [0.0, 1.0, 0.0]])
+
+    return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, -1.0]), 3,
+                         n_constraints=1, weights=[1, 1, 0], b_diag=[1, 1, 0])
+
+
+def subcritical() -> EnergyProblem:
+    """A subcritical pitchfork under a prescribed ``y = mu``: unknowns
+    ``(x, y, lam)``, ``E = (1 - y) x^2/2 - x^4/4 + x^6/6 + y^2/2``.  ``x = 0`` is
+    stable for ``mu < 1`` and loses stability at the branch point ``mu = 1``;
+    there the system jumps to ``x^2 = (1 + sqrt(1 - 4 (1 - mu)))/2 = 1``
+    (energy ``-1/12 + 1/2``, below ``1/2`` of ``x = 0``)."""
+
+    def energy(x):
+        return (1 - x[1]) * x[0] ** 2 / 2 - x[0] ** 4 / 4 + x[0] ** 6 / 6 + x[1] ** 2 / 2
+
+    def f(x, mu):
+        return np.array([(1 - x[1]) * x[0] - x[0] ** 3 + x[0] ** 5,
+                         -x[0] ** 2 / 2 + x[1] + x[2], x[1] - mu])
+
+    def jac(x, mu):
+        return np.array([[1 - x[1] - 3 * x[0] ** 2 + 5 * x[0] ** 4, -x[0], 0.0],
+                         [-x[0], 1.0, 1.0], [0.0, 1.0, 0.0]])
+
+    return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, -1.0]), 3,
+                         n_constraints=1, weights=[1, 1, 0], b_diag=[1, 1, 0])

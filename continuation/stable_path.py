@@ -1,0 +1,520 @@
+"""The physical quasi-static path: a parameter stepped along stable minima, with jumps.
+
+A slowly driven conservative system does not follow an unstable equilibrium
+branch.  :class:`StablePath` moves the parameter ``mu`` monotonically from
+``mu0`` towards ``target`` and keeps, at every accepted value, an equilibrium
+``F(w; mu) = 0`` that is a *local minimum* on the constraint set: stability
+index 0 of the constrained tangent, read from the inertia of the MUMPS
+``LDL^T`` factorisation of the last Newton iteration (Haynsworth:
+``n_negative - n_constraints``).
+
+Step (natural-parameter continuation).  Predictor: the secant through the
+last two accepted states (the last state after a jump), Newton corrector at
+the new ``mu``.  The step is accepted when Newton converges within
+``newton_max_it`` iterations, the corrector moves the state by at most
+``max_correction`` (weighted norm) and the index is 0; it then grows by
+``grow`` when Newton needed at most ``newton_target_it`` iterations.  Any
+other outcome halves it (a quarter on a failure).  A jump is tied to the loss
+of stability, never to a corrector failure: only when the step cannot be
+shortened (``dmu_min``) is the stable state taken to have ended within
+``dmu_min`` of the last accepted one, and the system leaves it.
+
+Jump.  At the new ``mu`` the driver (1) finds the most negative curvature
+direction ``v`` of the constrained tangent at the start state by inverse
+iteration with ``J + c B`` (``c >= 0`` just large enough for index 0;
+``B = diag(1, 0 on multiplier rows)``), (2) kicks the state by ``kick`` along
+``±v`` (the sign of lower energy) and (3) descends by a shifted (Levenberg-
+Marquardt / trust-region) Newton method on the Lagrangian
+``L = E + sum_k lambda_k g_k`` restricted to the constraints:
+``(J + c B) dw = -F``, ``c`` raised fourfold when a step would raise ``L`` or
+``J + c B`` is not positive on the constraint space, lowered threefold after
+an accepted step and set to 0 once tiny, so that the last iterations are
+plain Newton.  It ends at a converged state of index 0 — a new minimum at the
+same ``mu`` — or gives up after ``descent_max_it`` factorisations.  The
+energy before the jump is that of the last stable state carried to the new
+``mu`` to first order (``dL/dmu = <w, dF/dmu>`` on the multiplier rows); the
+energy after must not be higher (``JumpRecord.energy_drop >= 0``).  When the
+descent lands back next to the old state (moved less than ``jump_min_move``)
+there was no instability after all, and the state is accepted as a step.
+
+The backward-Euler pseudo-dynamics of the study,
+``(B / dt + J) dw = -F`` with ``dt`` growing as the residual falls, is the same
+linear algebra with ``c = 1/dt`` set by the residual instead of by the energy:
+``jump_method = "pseudo_transient"`` selects it (no energy-based rejection;
+switched evolution relaxation ``c_new = c r_new / r_old``, so ``dt`` grows as
+the residual falls and shrinks while the system accelerates off the fold).
+
+Problem protocol beyond :mod:`continuation.protocol`: ``energy(w, mu)``, and
+optionally ``refresh(w) -> bool`` (the matrix pattern changed, e.g. new
+contact pairs: ``create_matrix`` is called again) and ``pattern_version``.
+Nothing here knows of shells.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+
+from stability.inertia import Factorization
+
+from .options import OptionsError, _check
+
+log = logging.getLogger(__name__)
+
+JUMP_METHODS = ("trust_region", "pseudo_transient")
+
+
+@dataclass(frozen=True)
+class StablePathOptions:
+    """Options of :class:`StablePath` (``mu`` in the problem's units).
+
+    Parameters
+    ----------
+    dmu, dmu_min, dmu_max
+        First, smallest and largest parameter step (> 0; the direction comes
+        from ``target - mu0``).
+    grow
+        Step growth after an easy step (> 1).
+    newton_max_it, newton_target_it, newton_stol
+        Corrector limits; convergence when the weighted norm of the
+        correction is below ``newton_stol``.
+    max_correction
+        Largest weighted distance between predictor and converged state.
+    kick
+        Size of the kick along the unstable mode at a jump (weighted norm).
+    descent_max_it
+        Most factorisations of one descent.
+    jump_min_move
+        Weighted distance below which a descent is not counted as a jump.
+    jump_method
+        ``"trust_region"`` (default) or ``"pseudo_transient"``.
+    restart_dmu
+        Step after a jump (the secant is not valid across it).
+    max_steps
+        Most accepted steps.
+    """
+
+    dmu: float = 1.0
+    dmu_min: float = 1e-4
+    dmu_max: float = 100.0
+    grow: float = 1.6
+    newton_max_it: int = 8
+    newton_target_it: int = 3
+    newton_stol: float = 1e-9
+    max_correction: float = 2.0
+    kick: float = 0.05
+    descent_max_it: int = 400
+    jump_min_move: float = 0.05
+    jump_method: str = "trust_region"
+    restart_dmu: float = 0.5
+    max_steps: int = 100000
+
+    def __post_init__(self) -> None:
+        for name in ("dmu", "dmu_min", "dmu_max", "newton_stol", "max_correction", "kick",
+                     "jump_min_move", "restart_dmu"):
+            v = getattr(self, name)
+            _check(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                   and v > 0, f"collapse {name} must be a positive number, got {v!r}")
+        _check(self.dmu_min <= self.dmu <= self.dmu_max,
+               f"collapse steps must satisfy dmu_min <= dmu <= dmu_max, got "
+               f"{self.dmu_min!r}, {self.dmu!r}, {self.dmu_max!r}")
+        _check(isinstance(self.grow, int | float) and 1.0 < self.grow <= 4.0,
+               f"collapse grow must be in (1, 4], got {self.grow!r}")
+        for name, low in (("newton_max_it", 1), ("newton_target_it", 1), ("descent_max_it", 1),
+                          ("max_steps", 1)):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v >= low,
+                   f"collapse {name} must be an integer >= {low}, got {v!r}")
+        _check(self.jump_method in JUMP_METHODS,
+               f"collapse jump_method must be one of {', '.join(JUMP_METHODS)}, "
+               f"got {self.jump_method!r}")
+
+
+@dataclass
+class PathStats:
+    """Work counters of a path (cumulative)."""
+
+    factorizations: int = 0
+    newton_iterations: int = 0
+    rejected_steps: int = 0
+    descent_iterations: int = 0
+    pattern_rebuilds: int = 0
+
+
+@dataclass
+class PathPoint:
+    """An accepted stable state (``w`` is the driver's vector: copy to keep)."""
+
+    step: int
+    mu: float
+    w: PETSc.Vec
+    newton_its: int
+    factorizations: int     # spent since the previous accepted point
+    energy: float
+    jumped: bool            # reached by a jump
+
+
+@dataclass
+class JumpRecord:
+    """A jump at fixed ``mu`` from the end of a stable branch to a new minimum."""
+
+    mu: float
+    mu_last_stable: float
+    energy_before: float
+    energy_after: float
+    index_before: int
+    distance: float
+    descent_iterations: int
+    w_before: PETSc.Vec = field(repr=False)
+
+    @property
+    def energy_drop(self) -> float:
+        return self.energy_before - self.energy_after
+
+
+class PathError(RuntimeError):
+    """The driver could not continue (with the reason)."""
+
+
+class StablePath:
+    """Step ``mu`` from ``mu0`` to ``target`` through stable states (module docstring).
+
+    Parameters
+    ----------
+    problem
+        The problem (protocol of :mod:`continuation.protocol` plus ``energy``).
+    w0
+        A stable equilibrium at ``mu0`` (copied).
+    mu0, target
+        Start and end of the parameter.
+    options
+        :class:`StablePathOptions`.
+    prefix
+        PETSc options prefix of the factorisations (``path_``).
+    """
+
+    def __init__(self, problem, w0: PETSc.Vec, mu0: float, target: float,
+                 options: StablePathOptions | None = None, prefix: str = "path_"):
+        self.prob = problem
+        self.opts = options or StablePathOptions()
+        self.prefix = prefix
+        self.target = float(target)
+        self.sign = 1.0 if target >= mu0 else -1.0
+        self.w = w0.copy()
+        self.mu = float(mu0)
+        self.w_prev: PETSc.Vec | None = None
+        self.mu_prev: float | None = None
+        self.dmu = self.opts.dmu
+        self.step = 0
+        self.stats = PathStats()
+        self.F = problem.create_vec()
+        self.dw = problem.create_vec()
+        B = problem.stability_b()
+        self.bdiag = B.getDiagonal()
+        B.destroy()
+        self.mult_mask = self.bdiag.duplicate()
+        self.mult_mask.set(1.0)
+        self.mult_mask.axpy(-1.0, self.bdiag)
+        self._J: PETSc.Mat | None = None
+        self._fact: Factorization | None = None
+        self._version = None
+        self._refresh(self.w)
+
+    # ------------------------------------------------------------ state
+    def state(self) -> dict:
+        """The driver's state for a checkpoint (Vecs are the driver's own)."""
+        return {"mu": self.mu, "dmu": self.dmu, "step": self.step, "w": self.w,
+                "w_prev": self.w_prev, "mu_prev": self.mu_prev,
+                "stats": dict(vars(self.stats))}
+
+    def restore(self, mu: float, dmu: float, step: int, w: PETSc.Vec,
+                w_prev: PETSc.Vec | None, mu_prev: float | None, stats: dict) -> None:
+        """Resume from :meth:`state` values (vectors are copied)."""
+        self.mu, self.dmu, self.step = float(mu), float(dmu), int(step)
+        self.w = w.copy()
+        self.w_prev = None if w_prev is None else w_prev.copy()
+        self.mu_prev = None if mu_prev is None else float(mu_prev)
+        self.stats = PathStats(**stats)
+        self._version = None
+        self._refresh(self.w, force=True)
+
+    def done(self) -> bool:
+        return self.sign * (self.target - self.mu) <= 1e-12 * max(1.0, abs(self.target))
+
+    # ------------------------------------------------------------ linear algebra
+    def _refresh(self, w: PETSc.Vec, force: bool = False) -> None:
+        """Renew the problem's pattern-dependent data; new matrix when it changed."""
+        refresh = getattr(self.prob, "refresh", None)
+        changed = bool(refresh(w)) if refresh is not None else False
+        version = getattr(self.prob, "pattern_version", 0)
+        if self._J is None or changed or force or version != self._version:
+            if self._J is not None:
+                self.stats.pattern_rebuilds += 1
+                self._J.destroy()
+            if self._fact is not None:
+                self._fact.destroy()
+                self._fact = None
+            self._J = self.prob.create_matrix()
+            self._version = version
+
+    def _factor(self, w: PETSc.Vec, mu: float, shift: float = 0.0) -> int:
+        """Assemble ``J(w) + shift B``, factorise; returns the stability index."""
+        self.prob.jacobian(w, mu, self._J)
+        if shift:
+            d = self.bdiag.copy()
+            d.scale(shift)
+            self._J.setDiagonal(d, addv=PETSc.InsertMode.ADD)
+            d.destroy()
+        if self._fact is None:
+            self._fact = Factorization(self._J, self.prefix)
+        else:
+            self._fact.refactor(self._J)
+        self.stats.factorizations += 1
+        return self._fact.inertia().index(self.prob.n_constraints)
+
+    def norm(self, v: PETSc.Vec) -> float:
+        return math.sqrt(max(self.prob.inner(v, v), 0.0))
+
+    def lagrangian(self, w: PETSc.Vec, mu: float) -> float:
+        """``L = E + sum over multiplier rows of w_k F_k`` (F evaluated into self.F)."""
+        self.prob.residual(w, mu, self.F)
+        tmp = self.F.copy()
+        tmp.pointwiseMult(tmp, self.mult_mask)
+        val = self.prob.energy(w, mu) + tmp.dot(w)
+        tmp.destroy()
+        return float(val)
+
+    def _dL_dmu(self, w: PETSc.Vec, mu: float) -> float:
+        g = self.prob.create_vec()
+        self.prob.dF_dmu(w, mu, g)
+        g.pointwiseMult(g, self.mult_mask)
+        val = g.dot(w)
+        g.destroy()
+        return float(val)
+
+    # ------------------------------------------------------------ Newton
+    def _newton(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int]:
+        """Newton at fixed ``mu`` in place; returns (converged, iterations, index)."""
+        index = -1
+        for it in range(1, self.opts.newton_max_it + 1):
+            self.prob.residual(w, mu, self.F)
+            if not math.isfinite(self.F.norm()):
+                return False, it, index
+            index = self._factor(w, mu)
+            self._fact.solve(self.F, self.dw)
+            w.axpy(-1.0, self.dw)
+            self.stats.newton_iterations += 1
+            nrm = self.norm(self.dw)
+            if not math.isfinite(nrm) or nrm > 10.0 * self.opts.max_correction:
+                return False, it, index
+            if nrm <= self.opts.newton_stol:
+                return True, it, index
+        return False, self.opts.newton_max_it, index
+
+    def _predict(self, mu_new: float) -> PETSc.Vec:
+        w = self.w.copy()
+        if self.w_prev is not None and self.mu_prev is not None and self.mu != self.mu_prev:
+            w.axpy((mu_new - self.mu) / (self.mu - self.mu_prev), self.w)
+            w.axpy(-(mu_new - self.mu) / (self.mu - self.mu_prev), self.w_prev)
+        return w
+
+    # ------------------------------------------------------------ the path
+    def run(self) -> Iterator[PathPoint | JumpRecord]:
+        """Yield every accepted point and every jump (a jump is followed by the
+        point it lands on) until ``target`` or ``max_steps``."""
+        o = self.opts
+        while not self.done() and self.step < o.max_steps:
+            f0 = self.stats.factorizations
+            while True:
+                mu_new = self.mu + self.sign * self.dmu
+                if self.sign * (mu_new - self.target) > 0:
+                    mu_new = self.target
+                w = self._predict(mu_new)
+                self._refresh(w)
+                w_pred = w.copy()
+                ok, its, index = self._newton(w, mu_new)
+                if ok:
+                    self._refresh(w)
+                    if getattr(self.prob, "pattern_version", 0) != self._version:
+                        ok, its, index = self._newton(w, mu_new)
+                moved = w.copy()
+                moved.axpy(-1.0, w_pred)
+                far = self.norm(moved) > o.max_correction
+                moved.destroy()
+                if ok and index == 0 and not far:
+                    w_pred.destroy()
+                    self._accept(w, mu_new, its, f0, jumped=False)
+                    yield self._point(its, f0, False)
+                    break
+                self.stats.rejected_steps += 1
+                if self.dmu > o.dmu_min * (1.0 + 1e-9) and abs(mu_new - self.mu) > o.dmu_min:
+                    self.dmu = max(self.dmu * (0.5 if ok else 0.25), o.dmu_min)
+                    w.destroy()
+                    w_pred.destroy()
+                    continue
+                start = w if (ok and index > 0 and not far) else w_pred
+                jump = self._jump(start, mu_new)
+                w.destroy()
+                if jump is None:       # no instability: the descent came back
+                    w_pred.destroy()
+                    yield self._point(0, f0, False)
+                    break
+                yield jump
+                yield self._point(jump.descent_iterations, f0, True)
+                w_pred.destroy()
+                break
+
+    def _accept(self, w: PETSc.Vec, mu: float, its: int, f0: int, jumped: bool) -> None:
+        o = self.opts
+        if self.w_prev is not None:
+            self.w_prev.destroy()
+        self.w_prev, self.mu_prev = (None, None) if jumped else (self.w, self.mu)
+        if jumped:
+            self.w.destroy()
+        self.w, self.mu = w, mu
+        self.step += 1
+        if jumped:
+            self.dmu = max(min(o.restart_dmu, o.dmu_max), o.dmu_min)
+        elif its <= o.newton_target_it:
+            self.dmu = min(self.dmu * o.grow, o.dmu_max)
+        elif its > o.newton_target_it + 1:
+            self.dmu = max(self.dmu * 0.7, o.dmu_min)
+
+    def _point(self, its: int, f0: int, jumped: bool) -> PathPoint:
+        return PathPoint(step=self.step, mu=self.mu, w=self.w, newton_its=its,
+                         factorizations=self.stats.factorizations - f0,
+                         energy=self.prob.energy(self.w, self.mu), jumped=jumped)
+
+    # ------------------------------------------------------------ jumps
+    def _positive_shift(self, w: PETSc.Vec, mu: float) -> tuple[float, int]:
+        """Smallest ``c`` of ``0, c0, 4 c0, ...`` with index 0 of ``J + c B``;
+        returns (c, index of J itself)."""
+        index0 = self._factor(w, mu)
+        if index0 == 0:
+            return 0.0, 0
+        c = self._shift_scale(w, mu) * 1e-4
+        while self._factor(w, mu, c) > 0:
+            c *= 4.0
+        return c, index0
+
+    def _shift_scale(self, w: PETSc.Vec, mu: float) -> float:
+        """Mean diagonal of the tangent on the displacement (B) rows."""
+        d = self._J.getDiagonal()
+        d.pointwiseMult(d, self.bdiag)
+        val = abs(d.sum()) / max(self.bdiag.sum(), 1.0)
+        d.destroy()
+        return float(val) or 1.0
+
+    def _lowest_mode(self, w: PETSc.Vec, mu: float, iters: int = 30) -> tuple[PETSc.Vec, int]:
+        """Most negative curvature direction on the constraint space (inverse
+        iteration with the factorised ``J + c B``) and the index of ``J``."""
+        c, index0 = self._positive_shift(w, mu)
+        rng = np.random.default_rng(20240915)
+        v = self.prob.create_vec()
+        lo, hi = v.getOwnershipRange()
+        v.setArray(rng.standard_normal(v.getSize())[lo:hi])
+        v.pointwiseMult(v, self.bdiag)
+        x = v.duplicate()
+        for _ in range(iters):
+            v.pointwiseMult(v, self.bdiag)
+            self._fact.solve(v, x)
+            nrm = self.norm(x)
+            x.scale(1.0 / nrm)
+            x.copy(v)
+        x.destroy()
+        v.scale(1.0 / self.norm(v))
+        return v, index0
+
+    def _jump(self, start: PETSc.Vec, mu: float) -> JumpRecord | None:
+        o = self.opts
+        e_before = (self.prob.energy(self.w, self.mu)
+                    + (mu - self.mu) * self._dL_dmu(self.w, self.mu))
+        v, index_before = self._lowest_mode(start, mu)
+        w = start.copy()
+        trial = []
+        for sgn in (1.0, -1.0):
+            t = start.copy()
+            t.axpy(sgn * o.kick, v)
+            trial.append((self.lagrangian(t, mu), sgn, t))
+        trial.sort(key=lambda item: item[0])
+        w.destroy()
+        w = trial[0][2]
+        trial[1][2].destroy()
+        v.destroy()
+        its = self._descend(w, mu)
+        moved = w.copy()
+        moved.axpy(-1.0, self.w)
+        dist = self.norm(moved)
+        moved.destroy()
+        if dist < o.jump_min_move:
+            log.info("descent at mu = %.8g came back (distance %.3g): a step, not a jump",
+                     mu, dist)
+            self._accept(w, mu, o.newton_target_it + 1, 0, jumped=False)
+            return None
+        rec = JumpRecord(mu=mu, mu_last_stable=self.mu, energy_before=e_before,
+                         energy_after=self.prob.energy(w, mu), index_before=index_before,
+                         distance=dist, descent_iterations=its, w_before=self.w.copy())
+        self._accept(w, mu, 0, 0, jumped=True)
+        if rec.energy_drop < 0:
+            log.warning("energy rose by %.3g at the jump at mu = %.8g", -rec.energy_drop, mu)
+        return rec
+
+    def _descend(self, w: PETSc.Vec, mu: float) -> int:
+        """Shifted Newton (or pseudo-transient) descent at fixed ``mu``, in place,
+        to a converged state of index 0; returns the factorisations used."""
+        o = self.opts
+        pt = o.jump_method == "pseudo_transient"
+        self._refresh(w)
+        self.prob.jacobian(w, mu, self._J)
+        scale = self._shift_scale(w, mu)
+        c = scale * 1e-2
+        c_min = scale * 1e-9
+        L = self.lagrangian(w, mu)
+        r_old = self.F.norm()
+        trial = w.duplicate()
+        for it in range(1, o.descent_max_it + 1):
+            self.stats.descent_iterations += 1
+            if self._refresh_changed(w):
+                L = self.lagrangian(w, mu)
+            self.prob.residual(w, mu, self.F)
+            index = self._factor(w, mu, c)
+            if index > 0:
+                c = max(4.0 * c, scale * 1e-6)
+                continue
+            self._fact.solve(self.F, self.dw)
+            w.copy(trial)
+            trial.axpy(-1.0, self.dw)
+            step = self.norm(self.dw)
+            L_new = self.lagrangian(trial, mu)
+            r_new = self.F.norm()
+            accept = (pt and r_new <= 10.0 * r_old) or (
+                not pt and L_new <= L + 1e-13 * abs(L) + 1e-300)
+            if c == 0.0 and step <= o.newton_stol:
+                trial.copy(w)
+                trial.destroy()
+                return it
+            if not accept:
+                c = max(4.0 * c, scale * 1e-6)
+                continue
+            trial.copy(w)
+            L = L_new
+            if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
+                c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
+            else:
+                c /= 3.0
+            r_old = r_new
+            if c < c_min:
+                c = 0.0
+        trial.destroy()
+        raise PathError(f"the descent at mu = {mu:.10g} did not reach a stable state in "
+                        f"{o.descent_max_it} factorisations")
+
+    def _refresh_changed(self, w: PETSc.Vec) -> bool:
+        before = self._version
+        self._refresh(w)
+        return self._version != before

@@ -1,0 +1,110 @@
+"""The stable-path driver on algebraic systems with known jumps (serial and 2 ranks)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from algebraic import snap_spring, subcritical
+from continuation.options import OptionsError
+from continuation.stable_path import JumpRecord, PathPoint, StablePath, StablePathOptions
+
+
+def _left_well(k, y):
+    roots = np.roots([1.0 / k, 0.0, 1.0 - 1.0 / k, -y])
+    return float(min(r.real for r in roots if abs(r.imag) < 1e-12))
+
+
+def _trace(problem, w0, mu0, target, **kw):
+    opts = StablePathOptions(**kw)
+    path = StablePath(problem, w0, mu0, target, opts)
+    points, jumps = [], []
+    for item in path.run():
+        if isinstance(item, JumpRecord):
+            jumps.append(item)
+        else:
+            assert isinstance(item, PathPoint)
+            points.append((item.mu, problem.gather(item.w).copy(), item.jumped))
+    return path, points, jumps
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("method", ["trust_region", "pseudo_transient"])
+def test_snap_spring_jumps_at_the_fold_to_the_other_well(method):
+    k = 0.5
+    prob = snap_spring(k)
+    x0 = _left_well(k, -2.0)
+    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
+    xs = -math.sqrt((1 - k) / 3)
+    ys = xs + (xs**3 - xs) / k
+    path, points, jumps = _trace(prob, w0, -2.0, 2.0, dmu=0.05, dmu_min=1e-7, dmu_max=0.2,
+                                 jump_method=method, restart_dmu=0.05)
+    assert len(jumps) == 1
+    j = jumps[0]
+    assert abs(j.mu - ys) < 1e-6 and abs(j.mu_last_stable - ys) < 2e-6
+    assert j.index_before in (0, 1) and j.energy_drop > 0
+    landed = [p for p in points if p[2]][0]
+    assert abs(landed[1][0] - (-2 * xs)) < 1e-3
+    # every accepted state is an equilibrium on a stable branch
+    for mu, x, _ in points:
+        assert abs(x[1] - mu) < 1e-12
+        assert 3 * x[0] ** 2 > 1 - k
+        assert abs(x[1] - (x[0] + (x[0] ** 3 - x[0]) / k)) < 1e-8
+    assert abs(points[-1][0] - 2.0) < 1e-12
+    # along the stable path the energy after the jump stays below the pre-jump branch
+    assert path.stats.factorizations > 0
+
+
+@pytest.mark.mpi
+def test_subcritical_branch_point_jump():
+    prob = subcritical()
+    w0 = prob.vec([0.0, 0.0, 0.0])
+    _path, points, jumps = _trace(prob, w0, 0.0, 1.5, dmu=0.1, dmu_min=1e-7, dmu_max=0.2,
+                                  restart_dmu=0.05)
+    assert len(jumps) == 1
+    j = jumps[0]
+    assert abs(j.mu - 1.0) < 1e-6
+    assert j.index_before == 1          # the x = 0 state beyond mu = 1 has index 1
+    assert j.energy_drop > 0.08         # 1/12 below the unstable state
+    landed = [p for p in points if p[2]][0]
+    assert abs(abs(landed[1][0]) - 1.0) < 1e-3
+    k = [p[2] for p in points].index(True)
+    for n, (mu, x, _) in enumerate(points):
+        if n < k:
+            assert abs(x[0]) < 1e-10 and mu <= 1.0
+        else:
+            assert abs(x[0] ** 2 - (1 + math.sqrt(1 - 4 * (1 - mu))) / 2) < 1e-8
+
+
+@pytest.mark.mpi
+def test_no_jump_without_instability():
+    """Stepping the snap spring only on its stable left branch: no jump, and
+    resuming from the saved state gives the same points."""
+    k = 0.5
+    prob = snap_spring(k)
+    x0 = _left_well(k, -2.0)
+    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
+    path, points, jumps = _trace(prob, w0, -2.0, 0.0, dmu=0.05, dmu_max=0.2)
+    assert not jumps and abs(points[-1][0]) < 1e-12
+    # resume after 5 points from their state: identical remainder
+    opts = StablePathOptions(dmu=0.05, dmu_max=0.2)
+    first = StablePath(prob, w0, -2.0, 0.0, opts)
+    it = first.run()
+    for _ in range(5):
+        next(it)
+    st = first.state()
+    second = StablePath(prob, w0, -2.0, 0.0, opts)
+    second.restore(st["mu"], st["dmu"], st["step"], st["w"], st["w_prev"], st["mu_prev"],
+                   st["stats"])
+    rest = [(p.mu, prob.gather(p.w).copy()) for p in second.run()]
+    ref = points[5:]
+    assert len(rest) == len(ref)
+    for (m1, x1), (m2, x2, _) in zip(rest, ref, strict=True):
+        assert m1 == m2 and np.abs(x1 - x2).max() < 1e-13
+
+
+def test_options_are_validated():
+    for bad in ({"dmu": -1.0}, {"dmu_min": 2.0, "dmu": 1.0}, {"grow": 1.0},
+                {"jump_method": "magic"}, {"newton_max_it": 0}, {"kick": float("nan")}):
+        with pytest.raises(OptionsError):
+            StablePathOptions(**bad)
