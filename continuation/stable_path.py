@@ -62,7 +62,7 @@ from petsc4py import PETSc
 
 from stability.inertia import Factorization
 
-from .options import OptionsError, _check
+from .options import _check
 
 log = logging.getLogger(__name__)
 

@@ -136,6 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config key (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true",
+                   help="collapse runs: continue from OUT's checkpoint (OUT.ckpt.npz)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("diagram", help="bifurcation diagram of a run (no MPI needed)")
     p.add_argument("file", help="Dataset written by pshell run")
@@ -272,6 +274,10 @@ def cmd_run(args) -> int:
     cfg = load_config(args.config, args.set)
     output = args.output or os.path.splitext(args.config)[0] + ".nc"
     _check_output(output, ".nc")
+    if cfg.control == "collapse":
+        return _run_collapse(cfg, output, args)
+    if args.resume:
+        raise InputError("--resume is for collapse runs (load.control = \"collapse\")")
     progress = None if args.no_progress else _Progress(cfg)
     try:
         ds, shapes = run_continuation(cfg, PETSc.COMM_WORLD, progress=progress)
@@ -285,6 +291,57 @@ def cmd_run(args) -> int:
         _say(format_run(ds))
         _say(f"wrote {output}" + (f" and {len(shapes)} shape file(s)" if shapes else ""))
     return 0
+
+
+def _run_collapse(cfg, output: str, args) -> int:
+    from petsc4py import PETSc
+
+    from pshell.io import write_run
+    from pshell.jobs.collapse import format_collapse, run_collapse
+
+    bar = None
+    if not args.no_progress and _rank() == 0:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(cfg.collapse.target * 1000), unit="‰ dV/V0", file=sys.stderr,
+                   dynamic_ncols=True)
+
+    def progress(row, n_jumps):
+        if bar is not None:
+            bar.n = min(round(row["dV_over_V0"] * 1000), bar.total)
+            bar.set_postfix_str(f"dV/V0={row['dV_over_V0']:.4f} p/p_ci="
+                                f"{row['pressure_over_pci']:.4f} n_neg={row['n_negative']} "
+                                f"dimples={row['n_indentations']} jumps={n_jumps}",
+                                refresh=False)
+            bar.refresh()
+
+    try:
+        ds, shapes = run_collapse(cfg, PETSc.COMM_WORLD, output, resume=args.resume,
+                                  progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if ds is not None:
+        write_run(ds, output, shapes)
+        _render_shapes(ds, output, shapes)
+        _say(format_collapse(ds))
+        _say(f"wrote {output} and {len(shapes)} shape file(s)")
+    return 0
+
+
+def _render_shapes(ds, output: str, shapes) -> None:
+    """PNG renders of the saved shapes beside the Dataset (colour: radial
+    displacement / h)."""
+    from pshell.plots.shapes import render_shape
+
+    stem = os.path.splitext(output)[0]
+    h = ds.attrs["thickness"]
+    axis = tuple(ds.attrs["shell_polar_axis"])
+    for label, shape in shapes:
+        render_shape(shape["points"], shape["triangles"],
+                     shape["point_data"]["radial_displacement"] / h, f"{stem}_{label}.png",
+                     title=f"{label}: R/h = {ds.attrs['shell_slenderness']:g}, "
+                           f"lam = {ds.attrs['shell_lam']:g}", axis=axis)
 
 
 class _Progress:
@@ -460,6 +517,10 @@ def cmd_info(args) -> int:
     ds = _load(args.file)
     if is_sweep(ds):
         _say(format_sweep(ds))
+    elif ds.attrs.get("control") == "collapse":
+        from pshell.jobs.collapse import format_collapse
+
+        _say(format_collapse(ds))
     elif "n_negative" in ds and "step" in ds.dims:
         from pshell.jobs.run import format_run
 

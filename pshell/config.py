@@ -40,6 +40,26 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      predictor, newton_max_it, newton_target_it, newton_stol,
                      min_cos, max_correction, max_index_jump, ds_event,
                      locate_tol, locate_max_it, cluster_tol, n_event_modes
+    [collapse]       (load.control = "collapse": the stable volume-controlled path,
+                     pshell.jobs.collapse)
+                     target = 0.9            final dV/V0, in (0, 0.99]
+                     step = 0.002, step_min = 1e-6, step_max = 0.02   volume steps
+                                             in dV/V0 (first, smallest, largest)
+                     restart_step = 0.001    first step after a jump
+                     grow = 1.6              step growth after an easy step
+                     newton_max_it = 8, newton_target_it = 4, newton_stol = 1e-8
+                     max_correction = 2.0    largest corrector move (RMS / h)
+                     jump_method = "trust_region"   or "pseudo_transient"
+                     kick = 0.05             kick along the unstable mode (RMS / h)
+                     descent_max_it = 400    factorisations of one jump at most
+                     contact = true          self-contact penalty on/off
+                     contact_stiffness = 1000.0, contact_range = 2.0,
+                     contact_exclusion = 4.0, contact_margin = 0.5
+                                             (pshell.options.ContactOptions)
+                     save_at = [0.1, 0.3, 0.6, 0.9]   dV/V0 of the saved shapes
+                     checkpoint_interval = 120.0   seconds between checkpoints
+                     max_steps = 5000        accepted volume steps at most
+                     gap_check_every = 1     brute-force gap check every n steps
     [output]         shapes = "events"       ParaView files of the shape at the
                                              events, at "all" steps, or "none"
 
@@ -55,8 +75,9 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 
 from continuation import ContinuationOptions, OptionsError
+from continuation.stable_path import StablePathOptions
 from pshell.errors import InputError
-from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
+from pshell.options import ContactOptions, ImperfectionOptions, MeshOptions, ShellOptions
 
 CONT_FIELDS = {f.name for f in fields(ContinuationOptions)} - {
     "mu_min", "mu_max", "direction", "target_name", "target_value", "detect_events"}
@@ -75,11 +96,19 @@ SCHEMA: dict[str, dict[str, object]] = {
     "continuation": {**{k: getattr(ContinuationOptions(), k) for k in sorted(CONT_FIELDS)},
                      **CONT_DEFAULTS, "max_pressure_ratio": 2.0, "max_dV_over_V0": 0.2,
                      "target": "", "target_value": math.nan},
+    "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-6, "step_max": 0.02,
+                 "restart_step": 0.001, "grow": 1.6, "newton_max_it": 8,
+                 "newton_target_it": 4, "newton_stol": 1e-8, "max_correction": 2.0,
+                 "jump_method": "trust_region", "kick": 0.05, "descent_max_it": 400,
+                 "contact": True, "contact_stiffness": 1000.0, "contact_range": 2.0,
+                 "contact_exclusion": 4.0, "contact_margin": 0.5,
+                 "save_at": (0.1, 0.3, 0.6, 0.9), "checkpoint_interval": 120.0,
+                 "max_steps": 5000, "gap_check_every": 1},
     "output": {"shapes": "events"},
 }
 
 SHAPES = ("events", "all", "none")
-CONTROLS = ("pressure", "volume")
+CONTROLS = ("pressure", "volume", "collapse")
 
 
 @dataclass(frozen=True)
@@ -91,6 +120,7 @@ class RunConfig:
     imperfection: ImperfectionOptions
     control: str
     continuation: ContinuationOptions
+    collapse: CollapseConfig
     max_pressure_ratio: float
     max_dV_over_V0: float
     shapes: str
@@ -116,6 +146,12 @@ def _typed(section: str, key: str, value, default):
         if not isinstance(value, str):
             raise InputError(f"{where} must be a string, got {value!r}")
         return value
+    if isinstance(default, tuple):  # a list of any length
+        if (not isinstance(value, list) or not value
+                or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                           for v in value)):
+            raise InputError(f"{where} must be a non-empty list of numbers, got {value!r}")
+        return [float(v) for v in value]
     if isinstance(default, list):
         if (not isinstance(value, list) or len(value) != len(default)
                 or not all(isinstance(v, int | float) and not isinstance(v, bool)
@@ -186,7 +222,7 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
         raise InputError(f"load.control must be one of {CONTROLS}, got {load['control']!r}")
     rule = s["poisson_rule"]
     if rule == "auto":
-        rule = load["control"]
+        rule = "pressure" if load["control"] == "pressure" else "volume"
     if rule not in ("pressure", "volume"):
         raise InputError(f"shell.poisson_rule must be 'auto', 'pressure' or 'volume', "
                          f"got {s['poisson_rule']!r}")
@@ -214,9 +250,53 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
     except OptionsError as exc:
         raise InputError(str(exc)) from None
     return RunConfig(shell=shell, mesh=mesh, imperfection=imp, control=load["control"],
-                     continuation=cont, max_pressure_ratio=c["max_pressure_ratio"],
+                     continuation=cont, collapse=collapse_config(t["collapse"]), max_pressure_ratio=c["max_pressure_ratio"],
                      max_dV_over_V0=c["max_dV_over_V0"], shapes=t["output"]["shapes"],
                      table=t)
+
+
+@dataclass(frozen=True)
+class CollapseConfig:
+    """The ``[collapse]`` section, validated: the driver's and contact options
+    (ΔV/V0 steps, converted to volumes by the job) and the job's own keys."""
+
+    target: float
+    path: StablePathOptions     # steps in units of dV/V0 (the job scales them by V0)
+    contact: ContactOptions
+    save_at: tuple[float, ...]
+    checkpoint_interval: float
+    gap_check_every: int
+
+
+def collapse_config(c: dict) -> CollapseConfig:
+    """Validate the ``[collapse]`` keys (raises InputError)."""
+    if not (isinstance(c["target"], float) and 0.0 < c["target"] <= 0.99):
+        raise InputError(f"collapse.target must be in (0, 0.99], got {c['target']!r}")
+    save = tuple(sorted(set(c["save_at"])))
+    if any(not 0.0 < v <= c["target"] for v in save):
+        raise InputError(f"collapse.save_at values must be in (0, target = {c['target']:g}], "
+                         f"got {list(c['save_at'])!r}")
+    if not (math.isfinite(c["checkpoint_interval"]) and c["checkpoint_interval"] > 0):
+        raise InputError(f"collapse.checkpoint_interval must be a positive number of seconds, "
+                         f"got {c['checkpoint_interval']!r}")
+    if c["gap_check_every"] < 1:
+        raise InputError(f"collapse.gap_check_every must be an integer >= 1, got "
+                         f"{c['gap_check_every']!r}")
+    try:
+        path = StablePathOptions(
+            dmu=c["step"], dmu_min=c["step_min"], dmu_max=c["step_max"], grow=c["grow"],
+            newton_max_it=c["newton_max_it"], newton_target_it=c["newton_target_it"],
+            newton_stol=c["newton_stol"], max_correction=c["max_correction"], kick=c["kick"],
+            descent_max_it=c["descent_max_it"], jump_method=c["jump_method"],
+            restart_dmu=c["restart_step"], max_steps=c["max_steps"])
+    except OptionsError as exc:
+        raise InputError(str(exc).replace("dmu", "step")) from None
+    contact = ContactOptions(enabled=c["contact"], stiffness=c["contact_stiffness"],
+                             range_factor=c["contact_range"],
+                             exclusion=c["contact_exclusion"], margin=c["contact_margin"])
+    return CollapseConfig(target=c["target"], path=path, contact=contact, save_at=save,
+                          checkpoint_interval=c["checkpoint_interval"],
+                          gap_check_every=c["gap_check_every"])
 
 
 def load_config(path: str, overrides: list[str] = ()) -> RunConfig:

@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 import pytest
-
 from algebraic import snap_spring, subcritical
+
 from continuation.options import OptionsError
 from continuation.stable_path import JumpRecord, PathPoint, StablePath, StablePathOptions
 

@@ -1,0 +1,364 @@
+"""``pshell run`` with ``load.control = "collapse"``: the physical collapse under volume control.
+
+The enclosed volume is lowered from ``V0`` to ``(1 - target) V0`` along stable
+states only (:class:`continuation.stable_path.StablePath` on
+:class:`pshell.problems.collapse.CollapseProblem`: inertia-verified minima,
+jumps at located losses of stability, self-contact).  The run is cut into
+segments that end exactly at the ``save_at`` values of ΔV/V0, where the shape
+is saved (VTU for ParaView and a rendered PNG).  Every accepted step records
+the pressure, the energies (membrane, bending, contact), the contact area, the
+smallest gap (the search's, and every ``gap_check_every`` steps a brute-force
+check over all limit points far apart on the shell), and the morphology
+(:mod:`pshell.analysis.morphology`: indentations deeper than ``2 h`` below the
+convex hull over more than the area ``pi R h`` of a buckling dimple).
+
+Checkpoints (``OUT.ckpt.npz`` beside the output, rank 0, atomic) hold the
+driver's state, the contact candidates and every record, and are written at
+step boundaries every ``checkpoint_interval`` seconds; ``--resume`` continues
+from one on the same number of ranks and gives the same records as an
+uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import asdict
+
+import numpy as np
+from petsc4py import PETSc
+
+from continuation.stable_path import JumpRecord, StablePath
+from pshell.config import RunConfig
+from pshell.errors import InputError
+from pshell.problems.collapse import CollapseProblem
+from pshell.shell.contact import brute_force_min_gap
+from pshell.shell.model import build_model, limit_points
+
+log = logging.getLogger(__name__)
+
+STEP_VARS = ("dV_over_V0", "pressure", "pressure_over_pci", "energy_membrane",
+             "energy_bending", "energy_contact", "energy_total", "w_min", "w_max",
+             "min_gap_over_h", "min_gap_brute_over_h", "contact_area", "n_contact_pairs",
+             "n_negative", "n_indentations", "ridge_corners", "elongation", "depth_max_over_h",
+             "newton_its", "factorizations", "jumped", "wall_s")
+JUMP_VARS = ("jump_dV_over_V0", "jump_dV_over_V0_last_stable", "jump_pressure_before_over_pci",
+             "jump_pressure_after_over_pci", "jump_energy_before", "jump_energy_after",
+             "jump_n_indentations_before", "jump_n_indentations_after", "jump_index_before",
+             "jump_factorizations", "jump_step")
+
+
+def checkpoint_path(out: str) -> str:
+    return os.path.splitext(out)[0] + ".ckpt.npz"
+
+
+def config_hash(cfg: RunConfig) -> str:
+    """Hash of the complete key table (a checkpoint belongs to one config)."""
+    text = json.dumps(cfg.table, sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class _Recorder:
+    """Per-step records, jumps and morphology on rank 0 (plain dicts, JSON-able)."""
+
+    def __init__(self, model, problem, cfg: RunConfig):
+        self.model, self.problem, self.cfg = model, problem, cfg
+        self.h = cfg.shell.thickness
+        self.p_ci = cfg.shell.material.p_classical(cfg.shell.slenderness)
+        self.rows: list[dict] = []
+        self.jumps: list[dict] = []
+        self.phases: list[str] = []
+        ref = limit_points(model, np.zeros_like(model.local.points))
+        self.X = None if ref is None else ref[:, 0]
+        self.tris = model.global_mesh.triangles if model.global_mesh is not None else None
+        c = problem.contact
+        self.exclusion = c.r_exclusion if c is not None else 4.0 * self.h
+
+    def morphology(self, x):
+        from pshell.analysis.morphology import classify
+
+        R = 1.0
+        return classify(self.X, x, self.tris, axis=self.cfg.shell.axis,
+                        threshold=2.0 * self.h, min_area=math.pi * R * self.h)
+
+    def shape(self, w):
+        lim = limit_points(self.model, self.problem.asm.local_displacement(w))
+        return None if lim is None else lim[:, 0] + lim[:, 1]
+
+    def record(self, point, mu, its, facts, jumped, t0, check_gap: bool) -> dict | None:
+        obs = self.problem.observe(point, mu)
+        x = self.shape(point)
+        if self.X is None:
+            return None
+        m = self.morphology(x)
+        gap = (brute_force_min_gap(self.X, x, self.exclusion) / self.h if check_gap
+               else math.nan)
+        row = {"dV_over_V0": obs["dV_over_V0"], "pressure": obs["pressure"],
+               "pressure_over_pci": obs["pressure"] / self.p_ci,
+               "energy_membrane": obs["energy_membrane"], "energy_bending": obs["energy_bending"],
+               "energy_contact": obs["energy_contact"],
+               "energy_total": obs["energy_membrane"] + obs["energy_bending"]
+               + obs["energy_contact"], "w_min": obs["w_min"], "w_max": obs["w_max"],
+               "min_gap_over_h": obs["min_gap_over_h"], "min_gap_brute_over_h": gap,
+               "contact_area": obs["contact_area"], "n_contact_pairs": obs["n_contact_pairs"],
+               "n_negative": 0, "n_indentations": m.n_indentations,
+               "ridge_corners": m.ridge_corners, "elongation": m.elongation,
+               "depth_max_over_h": m.as_dict().get("depth_max", 0.0) / self.h,
+               "newton_its": its, "factorizations": facts, "jumped": bool(jumped),
+               "wall_s": time.perf_counter() - t0, "phase": m.phase}
+        self.rows.append(row)
+        return row
+
+
+def _gather(v: PETSc.Vec) -> np.ndarray | None:
+    parts = v.getComm().tompi4py().gather(v.getArray(readonly=True).copy(), root=0)
+    return None if parts is None else np.concatenate(parts)
+
+
+def _scatter(arr: np.ndarray | None, like: PETSc.Vec) -> PETSc.Vec:
+    mpi = like.getComm().tompi4py()
+    arr = mpi.bcast(arr, root=0)
+    lo, hi = like.getOwnershipRange()
+    v = like.duplicate()
+    v.getArray()[:] = arr[lo:hi]
+    return v
+
+
+def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks):
+    st = path_driver.state()
+    w = _gather(st["w"])
+    wp = _gather(st["w_prev"]) if st["w_prev"] is not None else None
+    pairs = problem.contact.all_pairs() if problem.contact is not None else np.zeros((0, 2))
+    if rec.X is None:
+        return
+    from pshell.io import atomic_path
+
+    meta = {"mu": st["mu"], "dmu": st["dmu"], "step": st["step"], "mu_prev": st["mu_prev"],
+            "stats": st["stats"], "rows": rec.rows, "jumps": rec.jumps, "segment": segment,
+            "config_hash": cfg_hash, "n_ranks": n_ranks}
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, w=w, w_prev=np.zeros(0) if wp is None else wp,
+                 has_prev=np.array(wp is not None), pairs=pairs,
+                 meta=np.array(json.dumps(meta, default=float)))
+
+
+def _load_checkpoint(path, cfg_hash, n_ranks, comm):
+    mpi = comm.tompi4py()
+    data = None
+    if mpi.rank == 0:
+        try:
+            with np.load(path) as z:
+                data = {k: z[k] for k in z.files}
+            data["meta"] = json.loads(str(data["meta"]))
+        except (OSError, ValueError, KeyError) as exc:
+            data = f"checkpoint {path!r} cannot be read ({exc})"
+    data = mpi.bcast(data, root=0)
+    if isinstance(data, str):
+        raise InputError(data)
+    meta = data["meta"]
+    if meta["config_hash"] != cfg_hash:
+        raise InputError(f"checkpoint {path!r} belongs to another configuration")
+    if meta["n_ranks"] != n_ranks:
+        raise InputError(f"checkpoint {path!r} was written on {meta['n_ranks']} rank(s); "
+                         f"resume it on the same number (got {n_ranks})")
+    return data
+
+
+def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = False,
+                 progress=None):
+    """Run the collapse of ``cfg``; ``(dataset, shapes)`` on rank 0, ``(None, None)``
+    elsewhere (shapes: ``(label, shape dict)`` for :func:`pshell.io.write_run`;
+    PNG renders are written beside ``out``).  ``progress(row, n_jumps)`` is called
+    on rank 0 after each step."""
+    t0 = time.perf_counter()
+    cc = cfg.collapse
+    model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, comm)
+    problem = CollapseProblem(model, cc.contact)
+    V0 = model.reference_volume
+    n_ranks = comm.tompi4py().size
+    rank0 = comm.tompi4py().rank == 0
+    opts = cc.path
+    from dataclasses import replace
+
+    opts = replace(opts, dmu=opts.dmu * V0, dmu_min=opts.dmu_min * V0,
+                   dmu_max=opts.dmu_max * V0, restart_dmu=opts.restart_dmu * V0)
+    w0 = problem.create_vec()
+    segments = list(cc.save_at)
+    if segments[-1] < cc.target:
+        segments.append(cc.target)
+    driver = StablePath(problem, w0, V0, V0 * (1.0 - segments[0]), opts)
+    rec = _Recorder(model, problem, cfg)
+    ckpt = checkpoint_path(out)
+    chash = config_hash(cfg)
+    seg = 0
+    if resume and comm.tompi4py().bcast(os.path.exists(ckpt) if rank0 else None, root=0):
+        data = _load_checkpoint(ckpt, chash, n_ranks, comm)
+        meta = data["meta"]
+        w = _scatter(data["w"] if rank0 else None, w0)
+        wp = _scatter(data["w_prev"] if rank0 else None, w0) if bool(data["has_prev"]) else None
+        if problem.contact is not None:
+            problem.contact.set_pairs(data["pairs"])
+        driver.restore(meta["mu"], meta["dmu"], meta["step"], w, wp, meta["mu_prev"],
+                       meta["stats"])
+        rec.rows, rec.jumps = list(meta["rows"]), list(meta["jumps"])
+        seg = int(meta["segment"])
+        driver.target = V0 * (1.0 - segments[seg])
+        log.info("resumed from %s at step %d", ckpt, meta["step"])
+    else:
+        rec.record(driver.w, driver.mu, 0, 0, False, t0, True)
+    shapes_at: dict[str, np.ndarray] = {}
+    last_ckpt = time.perf_counter()
+    pending = None
+    while True:
+        for item in driver.run():
+            if isinstance(item, JumpRecord):
+                pending = item
+                continue
+            check = (item.step % cc.gap_check_every == 0)
+            row = rec.record(item.w, item.mu, item.newton_its, item.factorizations,
+                             item.jumped, t0, check)
+            if pending is not None:
+                _record_jump(rec, pending, problem, item, row, driver)
+                pending = None
+            if rank0 and progress is not None:
+                progress(row, len(rec.jumps))
+            if time.perf_counter() - last_ckpt > cc.checkpoint_interval:
+                _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks)
+                last_ckpt = time.perf_counter()
+        if not driver.done():
+            break   # max_steps
+        lim = limit_points(model, problem.asm.local_displacement(driver.w))
+        if lim is not None:
+            shapes_at[f"{segments[seg]:.2f}"] = lim[:, 1]
+        seg += 1
+        if seg >= len(segments):
+            break
+        driver.target = V0 * (1.0 - segments[seg])
+        _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks)
+        last_ckpt = time.perf_counter()
+    stats = dict(vars(driver.stats))
+    wall = time.perf_counter() - t0
+    if not rank0:
+        return None, None
+    ds = _dataset(rec, cfg, model, stats, wall, driver.done() and seg >= len(segments))
+    shapes = []
+    ref = rec.X
+    for label, disp in shapes_at.items():
+        pd = {"displacement": disp, "reference": ref,
+              "radial_displacement": np.einsum("ij,ij->i", disp, ref / np.linalg.norm(
+                  ref, axis=1)[:, None])}
+        shapes.append((f"dV{label}", {"points": ref + disp, "triangles": rec.tris,
+                                      "point_data": pd}))
+    return ds, shapes
+
+
+def _record_jump(rec, jump: JumpRecord, problem, item, row_after, driver):
+    if row_after is None:
+        return
+    before = rec.rows[-2] if len(rec.rows) >= 2 else rec.rows[-1]
+    rec.jumps.append({
+        "jump_dV_over_V0": row_after["dV_over_V0"],
+        "jump_dV_over_V0_last_stable": before["dV_over_V0"],
+        "jump_pressure_before_over_pci": before["pressure_over_pci"],
+        "jump_pressure_after_over_pci": row_after["pressure_over_pci"],
+        "jump_energy_before": jump.energy_before, "jump_energy_after": jump.energy_after,
+        "jump_n_indentations_before": before["n_indentations"],
+        "jump_n_indentations_after": row_after["n_indentations"],
+        "jump_index_before": jump.index_before,
+        "jump_factorizations": jump.descent_iterations, "jump_step": len(rec.rows) - 1})
+
+
+def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, finished: bool):
+    import xarray as xr
+
+    from pshell.analysis.energy import energy_peak, fit_power_law
+    from pshell.analysis.morphology import track_transient
+    from pshell.io import provenance
+
+    rows = rec.rows
+    data = {k: ("step", np.array([r[k] for r in rows])) for k in STEP_VARS}
+    data["phase"] = ("step", np.array([r["phase"] for r in rows], dtype=str))
+    for k in JUMP_VARS:
+        data[k] = ("jump", np.array([j[k] for j in rec.jumps], dtype=float))
+    ds = xr.Dataset(data, coords={"step": np.arange(len(rows))})
+    mat = cfg.shell.material
+    h, R = cfg.shell.thickness, 1.0
+    x = ds.dV_over_V0.values
+    U = ds.energy_total.values
+    attrs = {f"shell_{k}": v for k, v in asdict(cfg.shell).items() if k != "material"}
+    attrs.update({f"mesh_{k}": v for k, v in asdict(cfg.mesh).items()})
+    attrs.update({f"imperfection_{k}": v for k, v in asdict(cfg.imperfection).items()})
+    attrs.update({f"collapse_{k}": (list(v) if isinstance(v, tuple | list) else v)
+                  for k, v in cfg.table["collapse"].items()})
+    c = rec.problem.contact
+    attrs.update({
+        "control": "collapse", "R": R, "thickness": h, "E_m": mat.E_m, "E_z": mat.E_z,
+        "nu_zm": mat.nu_zm, "nu_mz": mat.nu_mz, "p_ci": rec.p_ci,
+        "n_vertices": model.local.n_vertices_global, "n_dofs": model.n_dofs,
+        "n_ranks": model.comm.tompi4py().size, "reference_volume": model.reference_volume,
+        "wall_time_s": wall, "finished": int(finished),
+        "contact_range": c.delta if c is not None else math.nan,
+        "contact_range_over_h": c.delta / h if c is not None else math.nan,
+        "contact_k": c.k if c is not None else math.nan,
+        "contact_exclusion_radius": c.r_exclusion if c is not None else math.nan,
+        "n_jumps": len(rec.jumps), "n_steps": len(rows) - 1,
+        "pogorelov_scale": mat.E * h**2.5 * R**0.5,
+    })
+    attrs.update({f"stats_{k}": v for k, v in stats.items()})
+    try:
+        fit = fit_power_law(x, U, window=(0.1, 0.6))
+        attrs.update(energy_beta=fit.beta, energy_beta_stderr=fit.beta_stderr,
+                     energy_fit_prefactor=fit.prefactor, energy_fit_min=fit.x_min,
+                     energy_fit_max=fit.x_max, energy_fit_points=fit.n_points)
+    except ValueError:
+        attrs.update(energy_beta=math.nan, energy_beta_stderr=math.nan)
+    if len(rows) > 2:
+        pk = energy_peak(x, U)
+        attrs.update(energy_peak_found=int(pk.found), energy_peak_dV_over_V0=pk.x,
+                     energy_peak=pk.U)
+    if rec.jumps:
+        j = rec.jumps[0]
+        attrs.update(p_c_over_pci=j["jump_pressure_before_over_pci"],
+                     p_c=j["jump_pressure_before_over_pci"] * rec.p_ci,
+                     first_jump_dV_over_V0=j["jump_dV_over_V0"],
+                     first_jump_pressure_after_over_pci=j["jump_pressure_after_over_pci"])
+    else:
+        attrs.update(p_c_over_pci=math.nan, p_c=math.nan)
+    transient, most = track_transient([int(r["n_indentations"]) for r in rows])
+    attrs.update(transient=int(transient), max_indentations=most,
+                 final_phase=rows[-1]["phase"], final_n_indentations=rows[-1]["n_indentations"],
+                 final_ridge_corners=rows[-1]["ridge_corners"],
+                 min_gap_brute_over_h_all=float(np.nanmin(ds.min_gap_brute_over_h.values)),
+                 contact_onset_dV_over_V0=float(x[np.argmax(ds.contact_area.values > 0)])
+                 if (ds.contact_area.values > 0).any() else math.nan)
+    attrs.update(provenance())
+    ds.attrs.update({k: v for k, v in attrs.items() if v is not None})
+    return ds
+
+
+def format_collapse(ds) -> str:
+    """Human summary of a collapse Dataset."""
+    a = ds.attrs
+    lines = [f"collapse, R/h = {a['shell_slenderness']:g}, lam = {a['shell_lam']:g}, "
+             f"level {a['mesh_level']}, {a['n_dofs']} dofs on {a['n_ranks']} rank(s)",
+             f"  {a['n_steps']} volume steps to dV/V0 = {float(ds.dV_over_V0[-1]):.4f} "
+             f"({'finished' if a['finished'] else 'not finished'}), {a['n_jumps']} jumps, "
+             f"{a['stats_newton_iterations']} Newton iterations, "
+             f"{a['stats_factorizations']} factorisations, {a['wall_time_s']:.1f} s"]
+    for k in range(ds.sizes.get("jump", 0)):
+        lines.append(f"  jump at dV/V0 = {float(ds.jump_dV_over_V0[k]):.6f}: p/p_ci "
+                     f"{float(ds.jump_pressure_before_over_pci[k]):.5f} -> "
+                     f"{float(ds.jump_pressure_after_over_pci[k]):.5f}, indentations "
+                     f"{int(ds.jump_n_indentations_before[k])} -> "
+                     f"{int(ds.jump_n_indentations_after[k])}, energy "
+                     f"{float(ds.jump_energy_before[k]):.4e} -> "
+                     f"{float(ds.jump_energy_after[k]):.4e}")
+    lines.append(f"  final: phase {a['final_phase']}, {a['final_n_indentations']} indentation(s), "
+                 f"N = {a['final_ridge_corners']}; beta = {a.get('energy_beta', math.nan):.3f} "
+                 f"+- {a.get('energy_beta_stderr', math.nan):.3f}; smallest gap "
+                 f"{a['min_gap_brute_over_h_all']:.3f} h")
+    return "\n".join(lines)
