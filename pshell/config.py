@@ -250,7 +250,8 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
     except OptionsError as exc:
         raise InputError(str(exc)) from None
     return RunConfig(shell=shell, mesh=mesh, imperfection=imp, control=load["control"],
-                     continuation=cont, collapse=collapse_config(t["collapse"]), max_pressure_ratio=c["max_pressure_ratio"],
+                     continuation=cont, collapse=collapse_config(t["collapse"]),
+                     max_pressure_ratio=c["max_pressure_ratio"],
                      max_dV_over_V0=c["max_dV_over_V0"], shapes=t["output"]["shapes"],
                      table=t)
 

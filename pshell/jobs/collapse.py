@@ -336,7 +336,8 @@ def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, fi
                  contact_onset_dV_over_V0=float(x[np.argmax(ds.contact_area.values > 0)])
                  if (ds.contact_area.values > 0).any() else math.nan)
     attrs.update(provenance())
-    ds.attrs.update({k: v for k, v in attrs.items() if v is not None})
+    ds.attrs.update({k: (int(v) if isinstance(v, bool | np.bool_) else v)
+                     for k, v in attrs.items() if v is not None})
     return ds
 
 
