@@ -1,0 +1,122 @@
+"""The collapse job on a small sphere: stable states only, jumps at the
+volume-controlled fold, energy never rising at a jump, dataset contents,
+kill-and-resume equal to an uninterrupted run, config errors."""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import xarray as xr
+from petsc4py import PETSc
+
+from pshell.config import build_config
+from pshell.errors import InputError
+from pshell.jobs.collapse import run_collapse
+from pshell.jobs.run import run_continuation
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = {"shell": {"slenderness": 30.0}, "mesh": {"level": 2},
+         "imperfection": {"sigma": 0.001, "seed": 0}, "load": {"control": "collapse"},
+         "collapse": {"target": 0.06, "save_at": [0.03, 0.06]}}
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("collapse") / "c.nc")
+    cfg = build_config(SMALL)
+    ds, shapes = run_collapse(cfg, PETSc.COMM_WORLD, out)
+    ds = PETSc.COMM_WORLD.tompi4py().bcast(ds, root=0)
+    return ds, shapes
+
+
+@pytest.mark.mpi
+def test_collapse_reaches_target_through_stable_states(small_run):
+    ds, _ = small_run
+    assert ds.attrs["finished"] == 1
+    assert abs(float(ds.dV_over_V0[-1]) - 0.06) < 1e-9
+    assert (ds.n_negative.values == 0).all()
+    assert (np.diff(ds.dV_over_V0.values) > 0).all()          # volume only ever removed
+    assert ds.sizes["jump"] >= 1
+    # the energy never rises at a jump, and the first jump drops the pressure sharply
+    assert (ds.jump_energy_after.values <= ds.jump_energy_before.values).all()
+    assert float(ds.jump_pressure_after_over_pci[0]) < 0.5 * float(
+        ds.jump_pressure_before_over_pci[0])
+    assert int(ds.jump_n_indentations_after[0]) >= 1 and int(ds.jump_n_indentations_before[0]) == 0
+    for name in ("energy_contact", "min_gap_over_h", "contact_area", "ridge_corners", "phase",
+                 "newton_its", "factorizations"):
+        assert name in ds
+    assert ds.attrs["final_phase"] in ("single", "double", "multiple")
+
+
+@pytest.mark.mpi
+def test_first_jump_is_at_the_volume_controlled_fold(small_run):
+    ds, _ = small_run
+    table = {k: dict(v) for k, v in SMALL.items() if k != "collapse"}
+    table["load"] = {"control": "volume"}
+    table["continuation"] = {"max_steps": 80}
+    cfg = build_config(table)
+    run, _ = run_continuation(cfg, PETSc.COMM_WORLD)
+    run = PETSc.COMM_WORLD.tompi4py().bcast(run, root=0)
+    p_fold = run.attrs["p_c_over_pci"]
+    p_jump = float(ds.jump_pressure_before_over_pci[0])
+    assert abs(p_jump / p_fold - 1.0) < 5e-3, (p_jump, p_fold)
+    assert abs(float(ds.jump_dV_over_V0[0]) - run.attrs["critical_dV_over_V0"]) < 5e-4
+
+
+def _cli(args, **kw):
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    return subprocess.Popen([sys.executable, "-m", "pshell", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, **kw)
+
+
+def _config(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[shell]\nslenderness = 30\n[mesh]\nlevel = 2\n[imperfection]\n'
+                    'sigma = 0.001\n[load]\ncontrol = "collapse"\n[collapse]\ntarget = 0.06\n'
+                    'save_at = [0.06]\ncheckpoint_interval = 0.2\n')
+    return str(path)
+
+
+def test_kill_and_resume_equals_uninterrupted(tmp_path):
+    cfg = _config(tmp_path)
+    ref = str(tmp_path / "ref.nc")
+    p = _cli(["run", cfg, "-o", ref, "--no-progress"])
+    assert p.wait(timeout=600) == 0, p.stderr.read().decode()
+    a = xr.load_dataset(ref)
+    rnd = random.Random(7)
+    for k in range(2):
+        out = str(tmp_path / f"k{k}.nc")
+        p = _cli(["run", cfg, "-o", out, "--no-progress"])
+        time.sleep(rnd.uniform(4.0, 9.0))
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        for _ in range(6):      # resume (killed again if it was too early to checkpoint)
+            q = _cli(["run", cfg, "-o", out, "--no-progress", "--resume"])
+            assert q.wait(timeout=600) == 0, q.stderr.read().decode()
+            if os.path.exists(out):
+                break
+        b = xr.load_dataset(out)
+        assert b.sizes == a.sizes
+        for name in ("dV_over_V0", "pressure", "energy_total", "energy_bending",
+                     "jump_dV_over_V0", "jump_energy_after"):
+            assert np.allclose(a[name].values, b[name].values, rtol=1e-10, atol=1e-14), name
+        assert (a.phase.values == b.phase.values).all()
+
+
+@pytest.mark.parametrize("key,value,msg", [
+    ("target", 1.5, "collapse.target must be in (0, 0.99]"),
+    ("jump_method", "magic", "jump_method must be one of"),
+    ("save_at", [0.95], "save_at values must be in"),
+    ("step", -0.1, "collapse step must be a positive number"),
+    ("contact_stiffness", 0.1, "contact stiffness must be a number in"),
+])
+def test_bad_collapse_keys_are_refused(key, value, msg):
+    table = {"load": {"control": "collapse"}, "collapse": {key: value}}
+    with pytest.raises(InputError, match=msg.replace("(", r"\(").replace(")", r"\)")
+                       .replace("]", r"\]").replace("[", r"\[")):
+        build_config(table)
