@@ -83,6 +83,9 @@ class StablePathOptions:
     newton_max_it, newton_target_it, newton_stol
         Corrector limits; convergence when the weighted norm of the
         correction is below ``newton_stol``.
+    chord_rate
+        Keep the factorisation while corrections shrink at least by this factor
+        (after a first correction below 0.01); 0: full Newton.
     max_correction
         Largest weighted distance between predictor and converged state.
     kick
@@ -106,6 +109,7 @@ class StablePathOptions:
     newton_max_it: int = 8
     newton_target_it: int = 3
     newton_stol: float = 1e-9
+    chord_rate: float = 0.5
     max_correction: float = 2.0
     kick: float = 0.05
     descent_max_it: int = 400
@@ -123,6 +127,8 @@ class StablePathOptions:
         _check(self.dmu_min <= self.dmu <= self.dmu_max,
                f"collapse steps must satisfy dmu_min <= dmu <= dmu_max, got "
                f"{self.dmu_min!r}, {self.dmu!r}, {self.dmu_max!r}")
+        _check(isinstance(self.chord_rate, int | float) and 0.0 <= self.chord_rate < 1.0,
+               f"collapse chord_rate must be in [0, 1), got {self.chord_rate!r}")
         _check(isinstance(self.grow, int | float) and 1.0 < self.grow <= 4.0,
                f"collapse grow must be in (1, 4], got {self.grow!r}")
         for name, low in (("newton_max_it", 1), ("newton_target_it", 1), ("descent_max_it", 1),
@@ -222,6 +228,7 @@ class StablePath:
         self.mult_mask.axpy(-1.0, self.bdiag)
         self._J: PETSc.Mat | None = None
         self._fact: Factorization | None = None
+        self._newton_factorizations = 0
         self._version = None
         self._refresh(self.w)
 
@@ -299,22 +306,35 @@ class StablePath:
 
     # ------------------------------------------------------------ Newton
     def _newton(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int]:
-        """Newton at fixed ``mu`` in place; returns (converged, iterations, index)."""
+        """Newton at fixed ``mu`` in place; returns (converged, iterations, index).
+
+        Chord iterations: the factorisation is kept while the corrections shrink
+        at least by ``chord_rate`` per iteration; the index is that of the last
+        factorisation (at most a few corrections away from the converged state)."""
+        o = self.opts
         index = -1
-        for it in range(1, self.opts.newton_max_it + 1):
+        prev = None
+        refactor = True
+        f0 = self.stats.factorizations
+        for it in range(1, o.newton_max_it + 1):
             self.prob.residual(w, mu, self.F)
             if not math.isfinite(self.F.norm()):
                 return False, it, index
-            index = self._factor(w, mu)
+            if refactor:
+                index = self._factor(w, mu)
+                self._newton_factorizations = self.stats.factorizations - f0
             self._fact.solve(self.F, self.dw)
             w.axpy(-1.0, self.dw)
             self.stats.newton_iterations += 1
             nrm = self.norm(self.dw)
-            if not math.isfinite(nrm) or nrm > 10.0 * self.opts.max_correction:
+            if not math.isfinite(nrm) or nrm > 10.0 * o.max_correction:
                 return False, it, index
-            if nrm <= self.opts.newton_stol:
+            if nrm <= o.newton_stol:
                 return True, it, index
-        return False, self.opts.newton_max_it, index
+            limit = 1e-2 if prev is None else o.chord_rate * prev
+            refactor = o.chord_rate == 0.0 or nrm > limit
+            prev = nrm
+        return False, o.newton_max_it, index
 
     def _predict(self, mu_new: float) -> PETSc.Vec:
         w = self.w.copy()
@@ -380,10 +400,15 @@ class StablePath:
         self.step += 1
         if jumped:
             self.dmu = max(min(o.restart_dmu, o.dmu_max), o.dmu_min)
-        elif its <= o.newton_target_it:
-            self.dmu = min(self.dmu * o.grow, o.dmu_max)
-        elif its > o.newton_target_it + 1:
-            self.dmu = max(self.dmu * 0.7, o.dmu_min)
+        else:
+            # work of the corrector: iterations for full Newton, factorisations
+            # (half the target) for the chord corrector, whose extra solves are cheap
+            work, target = ((its, o.newton_target_it) if o.chord_rate == 0.0
+                            else (self._newton_factorizations, max(o.newton_target_it // 2, 1)))
+            if work <= target and its <= o.newton_max_it - 2:
+                self.dmu = min(self.dmu * o.grow, o.dmu_max)
+            elif work > target + 1:
+                self.dmu = max(self.dmu * 0.7, o.dmu_min)
 
     def _point(self, its: int, f0: int, jumped: bool) -> PathPoint:
         return PathPoint(step=self.step, mu=self.mu, w=self.w, newton_its=its,

@@ -8,7 +8,9 @@ result.  Only rank 0 writes.
 from __future__ import annotations
 
 import base64
+import datetime
 import os
+import platform
 import sys
 import tempfile
 from contextlib import contextmanager
@@ -43,7 +45,26 @@ def provenance() -> dict[str, str]:
 
     major, minor, sub = PETSc.Sys.getVersion()
     return {"pshell_version": __version__, "petsc_version": f"{major}.{minor}.{sub}",
-            "command_line": " ".join(sys.argv)}
+            "command_line": " ".join(sys.argv), "git_commit": _git_commit(),
+            "date_utc": datetime.datetime.now(datetime.UTC).isoformat(
+                timespec="seconds"),
+            "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
+            "mpi_ranks": PETSc.COMM_WORLD.getSize()}
+
+
+def _git_commit() -> str:
+    """The commit of the source tree (``"unknown"`` outside a git checkout)."""
+    import subprocess
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        out = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return out + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def _b64(arr: np.ndarray) -> str:

@@ -322,7 +322,7 @@ def _rim(dirs: np.ndarray, centre: np.ndarray, corner_prominence: float,
          mode_amplitude: float) -> tuple[int, int]:
     """Ridge corners and dominant angular mode of a rim.
 
-    ``dirs`` are the unit directions of the rim vertices.  Their azimuth
+    ``dirs`` are unit directions of points on the rim.  Their azimuth
     ``phi`` around ``centre`` and angular radius ``r = arccos(d . c)`` give the
     rim radius ``r(phi)``: the largest ``r`` in each of 72 azimuthal bins,
     empty bins interpolated periodically.  ``N`` is the number of peaks of
@@ -380,8 +380,14 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
        reference directions ``d_k = X_k / |X_k|`` (the deepest vertex's
        direction if that mean nearly vanishes), polar angle
        ``arccos(c . a)`` to the unit axis ``a``, largest depth and area.
-    4. Ridge corners from the rim (indented vertices with a non-indented
-       neighbour): see the ``corner_prominence`` and ``mode_amplitude``
+    4. Ridge corners from the rim.  The rim is the contour ``depth =
+       threshold``: on each edge from a boundary vertex ``i`` (indented, with
+       a non-indented neighbour ``j``) it is crossed at
+       ``d_i + t (d_j - d_i)``, ``t = (depth_i - threshold) / (depth_i -
+       depth_j)`` (normalised).  These crossing points, rather than the
+       boundary vertices themselves, make ``r(phi)`` smooth to well below a
+       mesh spacing, so that mesh steps do not show up as corners.  See
+       :func:`_rim` and the ``corner_prominence`` and ``mode_amplitude``
        parameters.
     5. Phase from the number of indentations and, for two, the angle between
        their centres.
@@ -454,9 +460,19 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     kept = kept[np.isin(kept, lab)]
     kept = kept[np.argsort(-comp_area[kept], kind="stable")]
 
-    mixed = indented[edges[:, 0]] != indented[edges[:, 1]]
-    rim = np.zeros(n, dtype=bool)
-    rim[edges[mixed][indented[edges[mixed]]]] = True
+    # rim: the depth = threshold contour, crossed on each edge from an indented
+    # (boundary) vertex i to a non-indented neighbour j at i + t (j - i)
+    mixed = edges[indented[edges[:, 0]] != indented[edges[:, 1]]]
+    inner_first = indented[mixed[:, 0]]
+    ri = np.where(inner_first, mixed[:, 0], mixed[:, 1])
+    rj = np.where(inner_first, mixed[:, 1], mixed[:, 0])
+    t = (depth[ri] - threshold) / (depth[ri] - depth[rj])
+    cross = dirs[ri] + t[:, None] * (dirs[rj] - dirs[ri])
+    cross /= np.linalg.norm(cross, axis=1)[:, None]
+    rim_order = np.argsort(labels[ri], kind="stable")
+    cross, rim_lab = cross[rim_order], labels[ri][rim_order]
+    rim_first = np.searchsorted(rim_lab, kept, side="left")
+    rim_last = np.searchsorted(rim_lab, kept, side="right")
 
     order = np.argsort(lab, kind="stable")
     sorted_members, sorted_lab = members[order], lab[order]
@@ -473,9 +489,9 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
         else:
             c = dirs[v[int(np.argmax(depth[v]))]].copy()
         polar = math.degrees(math.acos(float(np.clip(c @ a, -1.0, 1.0))))
-        rv = v[rim[v]]
-        corners, mode = (_rim(dirs[rv], c, corner_prominence, mode_amplitude)
-                         if rv.size else (0, 0))
+        rim_dirs = cross[rim_first[k]:rim_last[k]]
+        corners, mode = (_rim(rim_dirs, c, corner_prominence, mode_amplitude)
+                         if len(rim_dirs) else (0, 0))
         found.append(Indentation(centre=c, polar_angle=polar, location=_location(polar),
                                  depth=float(depth[v].max()), area=float(comp_area[kept[k]]),
                                  n_vertices=int(v.size), ridge_corners=corners,
