@@ -519,10 +519,13 @@ class StablePath:
             r_new = self.F.norm()
             accept = (pt and r_new <= 10.0 * r_old) or (
                 not pt and L_new <= L + 1e-13 * abs(L) + 1e-300)
-            if c == 0.0 and step <= o.newton_stol:
+            if step <= o.newton_stol:
                 trial.copy(w)
-                trial.destroy()
-                return it
+                if c == 0.0:
+                    trial.destroy()
+                    return it
+                c = 0.0     # an equilibrium: verify it with the unshifted tangent
+                continue
             if not accept:
                 c = max(4.0 * c, scale * 1e-6)
                 continue
