@@ -372,6 +372,14 @@ def cmd_diagram(args) -> int:
 
     _check_figure(args.output)
     ds = _load(args.file)
+    if ds.attrs.get("control") == "collapse":
+        from pshell.plots.collapse import check_collapse, plot_collapse
+
+        check_collapse(ds)
+        if _rank() == 0:
+            plot_collapse(ds, args.output)
+        _say(f"wrote {args.output}")
+        return 0
     if "n_negative" not in ds or "step" not in ds.dims:
         raise InputError(f"{args.file!r} is not a run Dataset (written by pshell run)")
     args.x = args.x or default_x(ds)

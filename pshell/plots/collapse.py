@@ -3,7 +3,7 @@
 Left: the pressure ``p / p_ci`` against the removed volume ``ΔV / V0``, with
 the jumps of the path (snap-throughs) marked by vertical dotted lines.
 Right: the energy ``U = U_membrane + U_bending + U_contact`` against
-``ΔV / V0`` on log–log axes (only points with ``ΔV / V0 > 0`` and ``U > 0``),
+``ΔV / V0`` on log–log axes (only points with ``ΔV / V0 > 1e-6``, which leaves out the unloaded state, and ``U > 0``),
 with its three parts as thin lines (contact only where it is positive) and,
 when the run carries one, the power-law fit ``U ≈ a (ΔV / V0)^β`` over its
 window, labelled with ``β`` and its standard error.
@@ -126,7 +126,7 @@ def plot_collapse(ds, path: str, title: str | None = None) -> None:
     if jumps.size:
         axp.legend(fontsize=8, loc="best")
 
-    ok = np.isfinite(x) & np.isfinite(U) & (x > 0) & (U > 0)
+    ok = np.isfinite(x) & np.isfinite(U) & (x > 1e-6) & (U > 0)
     if np.any(ok):
         axe.plot(x[ok], U[ok], "-o", color="C0", lw=1.4, ms=2.5, label="total")
         for key, name, colour in PARTS:
