@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The collapse runs quoted in the README, one after the other, each resumable:
+# re-running this script continues every unfinished run from its checkpoint.
+# Usage: bash scripts/collapse_runs.sh [RUN ...]   (default: all, in this order)
+set -u
+cd "$(dirname "$0")/.."
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+export OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_btl_vader_single_copy_mechanism=none
+export NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$PWD/.venv/numba-cache}
+declare -A SET=(
+  [rh50_level4]="--set mesh.level=4"
+  [rh30_level4]="--set mesh.level=4 --set shell.slenderness=30"
+  [rh50_level5]="--set mesh.level=5"
+  [rh110_level5]="--set mesh.level=5 --set shell.slenderness=110"
+)
+ORDER=(rh50_level4 rh30_level4 rh50_level5 rh110_level5)
+for run in "${@:-${ORDER[@]}}"; do
+  out=docs/collapse/$run.nc
+  [ -f "$out" ] && continue
+  resume=""; [ -f "docs/collapse/$run.ckpt.npz" ] && resume="--resume"
+  # shellcheck disable=SC2086
+  mpiexec -n 2 .venv/bin/pshell run examples/collapse.toml -o "$out" ${SET[$run]} $resume \
+    --no-progress > "docs/collapse/$run.log" 2>&1 || echo "$run failed (see its log)"
+done
