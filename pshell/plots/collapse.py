@@ -3,7 +3,8 @@
 Left: the pressure ``p / p_ci`` against the removed volume ``ΔV / V0``, with
 the jumps of the path (snap-throughs) marked by vertical dotted lines.
 Right: the energy ``U = U_membrane + U_bending + U_contact`` against
-``ΔV / V0`` on log–log axes (only points with ``ΔV / V0 > 1e-6``, which leaves out the unloaded state, and ``U > 0``),
+``ΔV / V0`` on log–log axes (only points with ``ΔV / V0 > 1e-6``, which leaves
+out the unloaded state, and ``U > 0``),
 with its three parts as thin lines (contact only where it is positive) and,
 when the run carries one, the power-law fit ``U ≈ a (ΔV / V0)^β`` over its
 window, labelled with ``β`` and its standard error.
