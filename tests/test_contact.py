@@ -192,3 +192,36 @@ def test_contact_matrix_pattern_admits_couplings(pancake):
     assert A.getInfo()["nz_allocated"] > prob.asm.create_matrix().getInfo()["nz_allocated"]
     A.destroy()
     _ = PETSc
+
+
+def _sheet_force(spacing_frac, gap_frac, delta=1.0, k=3.0):
+    """Normal force per area on one sample above a square sample grid (spacing
+    ``spacing_frac * delta``, weights s^2) at gap g, for three lateral positions
+    of the sample, relative to the continuum pressure 2 pi k (delta - g)^3."""
+    s = spacing_frac * delta
+    g = gap_frac * delta
+    n = np.arange(-12, 13) * s
+    X, Y = np.meshgrid(n, n)
+    pts = np.stack([X.ravel(), Y.ravel()], axis=1)
+    exact = 2 * math.pi * k * (delta - g) ** 3
+    out = []
+    for shift in ((0.0, 0.0), (0.5 * s, 0.5 * s), (0.5 * s, 0.0)):
+        d = pts - np.array(shift)
+        r = np.sqrt((d**2).sum(1) + g * g)
+        _, f1, _ = phi_derivatives(r, delta, k)
+        out.append(float((-(f1 * g / r) * s * s).sum()) / exact - 1.0)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("gap_frac", [0.3, 0.6, 0.8, 0.9])
+def test_sheet_pressure_of_the_point_sum_matches_the_continuum(gap_frac):
+    """The stiffness rule k = kappa p_ci / (2 pi delta^3) rests on the continuum
+    sheet pressure 2 pi k (delta - g)^3.  With samples delta/4 apart the point sum
+    gives it to 3.5 % wherever the sample sits; with the default delta/2 the
+    average over positions is within 3 % but one sample's force ripples by up to
+    50 % at g = 0.9 delta (the README says so)."""
+    fine = _sheet_force(0.25, gap_frac)
+    coarse = _sheet_force(0.5, gap_frac)
+    assert np.abs(fine).max() < 0.035, fine
+    assert abs(coarse.mean()) < 0.03, coarse
+    assert np.abs(coarse).max() < 0.55, coarse
