@@ -35,7 +35,9 @@ energy before the jump is that of the last stable state carried to the new
 ``mu`` to first order (``dL/dmu = <w, dF/dmu>`` on the multiplier rows); the
 energy after must not be higher (``JumpRecord.energy_drop >= 0``).  When the
 descent lands back next to the old state (moved less than ``jump_min_move``)
-there was no instability after all, and the state is accepted as a step.
+or with an energy drop below ``1e-6`` of the energy (a slide along a nearly
+free direction, such as a dimple moving on a nearly perfect sphere), there
+was no instability after all, and the state is accepted as a step.
 
 The backward-Euler pseudo-dynamics of the study,
 ``(B / dt + J) dw = -F`` with ``dt`` growing as the residual falls, is the same
@@ -367,11 +369,15 @@ class StablePath:
                 far = self.norm(moved) > o.max_correction
                 moved.destroy()
                 if ok and index == 0 and not far:
+                    log.info("step %d: mu = %.10g, %d Newton iterations, %d factorisations",
+                             self.step + 1, mu_new, its, self.stats.factorizations - f0)
                     w_pred.destroy()
                     self._accept(w, mu_new, its, f0, jumped=False)
                     yield self._point(its, f0, False)
                     break
                 self.stats.rejected_steps += 1
+                log.info("rejected mu = %.10g (converged %s, index %d, far %s), dmu %.3g",
+                         mu_new, ok, index, far, self.dmu)
                 if self.dmu > o.dmu_min * (1.0 + 1e-9) and abs(mu_new - self.mu) > o.dmu_min:
                     self.dmu = max(self.dmu * (0.5 if ok else 0.25), o.dmu_min)
                     w.destroy()
@@ -471,29 +477,40 @@ class StablePath:
         w = trial[0][2]
         trial[1][2].destroy()
         v.destroy()
-        its = self._descend(w, mu)
+        kicked = w.copy()
+        try:
+            its = self._descend(w, mu, o.jump_method)
+        except PathError as exc:
+            other = [m for m in JUMP_METHODS if m != o.jump_method][0]
+            log.warning("%s; trying %s from the same kick", exc, other)
+            kicked.copy(w)
+            its = o.descent_max_it + self._descend(w, mu, other)
+        kicked.destroy()
+        log.info("jump at mu = %.10g: %d factorisations", mu, its)
         moved = w.copy()
         moved.axpy(-1.0, self.w)
         dist = self.norm(moved)
         moved.destroy()
-        if dist < o.jump_min_move:
-            log.info("descent at mu = %.8g came back (distance %.3g): a step, not a jump",
-                     mu, dist)
+        e_after = self.prob.energy(w, mu)
+        if dist < o.jump_min_move or e_before - e_after <= 1e-6 * abs(e_before):
+            log.info("descent at mu = %.8g came back (distance %.3g, energy drop %.3g): "
+                     "a step, not a jump", mu, dist, e_before - e_after)
             self._accept(w, mu, o.newton_target_it + 1, 0, jumped=False)
             return None
         rec = JumpRecord(mu=mu, mu_last_stable=self.mu, energy_before=e_before,
-                         energy_after=self.prob.energy(w, mu), index_before=index_before,
+                         energy_after=e_after, index_before=index_before,
                          distance=dist, descent_iterations=its, w_before=self.w.copy())
         self._accept(w, mu, 0, 0, jumped=True)
         if rec.energy_drop < 0:
             log.warning("energy rose by %.3g at the jump at mu = %.8g", -rec.energy_drop, mu)
         return rec
 
-    def _descend(self, w: PETSc.Vec, mu: float) -> int:
+    def _descend(self, w: PETSc.Vec, mu: float, method: str) -> int:
         """Shifted Newton (or pseudo-transient) descent at fixed ``mu``, in place,
-        to a converged state of index 0; returns the factorisations used."""
+        to a converged state of index 0; returns the factorisations used.  When
+        the chosen method fails, the jump tries the other one from the same kick."""
         o = self.opts
-        pt = o.jump_method == "pseudo_transient"
+        pt = method == "pseudo_transient"
         self._refresh(w)
         self.prob.jacobian(w, mu, self._J)
         scale = self._shift_scale(w, mu)

@@ -321,11 +321,19 @@ def _run_collapse(cfg, output: str, args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    stopped = None
     if ds is not None:
         write_run(ds, output, shapes)
         _render_shapes(ds, output, shapes)
         _say(format_collapse(ds))
         _say(f"wrote {output} and {len(shapes)} shape file(s)")
+        if not ds.attrs["finished"] and ds.attrs["stop_message"] != "max_steps reached":
+            stopped = ds.attrs["stop_message"]
+    stopped = PETSc.COMM_WORLD.tompi4py().bcast(stopped, root=0)
+    if stopped:
+        _say(f"pshell: collapse stopped before the target: {stopped} (the states so far are "
+             f"in {output}; --resume retries from the last checkpoint)", file=sys.stderr)
+        return EXIT_SOLVE
     return 0
 
 

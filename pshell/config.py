@@ -43,11 +43,11 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
     [collapse]       (load.control = "collapse": the stable volume-controlled path,
                      pshell.jobs.collapse)
                      target = 0.9            final dV/V0, in (0, 0.99]
-                     step = 0.002, step_min = 1e-6, step_max = 0.02   volume steps
+                     step = 0.002, step_min = 1e-4, step_max = 0.02   volume steps
                                              in dV/V0 (first, smallest, largest)
                      restart_step = 0.001    first step after a jump
                      grow = 1.6              step growth after an easy step
-                     newton_max_it = 8, newton_target_it = 4, newton_stol = 1e-8
+                     newton_max_it = 12, newton_target_it = 4, newton_stol = 1e-8
                      chord_rate = 0.5        keep the factorisation while corrections
                                              shrink by this factor (0: full Newton)
                      max_correction = 2.0    largest corrector move (RMS / h)
@@ -98,8 +98,8 @@ SCHEMA: dict[str, dict[str, object]] = {
     "continuation": {**{k: getattr(ContinuationOptions(), k) for k in sorted(CONT_FIELDS)},
                      **CONT_DEFAULTS, "max_pressure_ratio": 2.0, "max_dV_over_V0": 0.2,
                      "target": "", "target_value": math.nan},
-    "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-6, "step_max": 0.02,
-                 "restart_step": 0.001, "grow": 1.6, "newton_max_it": 8,
+    "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-4, "step_max": 0.02,
+                 "restart_step": 0.001, "grow": 1.6, "newton_max_it": 12,
                  "newton_target_it": 4, "newton_stol": 1e-8, "chord_rate": 0.5,
                  "max_correction": 2.0,
                  "jump_method": "trust_region", "kick": 0.05, "descent_max_it": 400,

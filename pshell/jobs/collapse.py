@@ -32,7 +32,7 @@ from dataclasses import asdict
 import numpy as np
 from petsc4py import PETSc
 
-from continuation.stable_path import JumpRecord, StablePath
+from continuation.stable_path import JumpRecord, PathError, StablePath
 from pshell.config import RunConfig
 from pshell.errors import InputError
 from pshell.problems.collapse import CollapseProblem
@@ -111,6 +111,10 @@ class _Recorder:
                "newton_its": its, "factorizations": facts, "jumped": bool(jumped),
                "wall_s": time.perf_counter() - t0, "phase": m.phase}
         self.rows.append(row)
+        log.info("dV/V0 = %.6f  p/p_ci = %.5f  U = %.4e  contact %.2e  dimples %d (%s)  "
+                 "gap %.3g h  its %d  fact %d", row["dV_over_V0"], row["pressure_over_pci"],
+                 row["energy_total"], row["energy_contact"], row["n_indentations"],
+                 row["phase"], row["min_gap_over_h"], its, facts)
         return row
 
 
@@ -128,7 +132,7 @@ def _scatter(arr: np.ndarray | None, like: PETSc.Vec) -> PETSc.Vec:
     return v
 
 
-def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks):
+def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks, shapes_at):
     st = path_driver.state()
     w = _gather(st["w"])
     wp = _gather(st["w_prev"]) if st["w_prev"] is not None else None
@@ -143,7 +147,8 @@ def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, w=w, w_prev=np.zeros(0) if wp is None else wp,
                  has_prev=np.array(wp is not None), pairs=pairs,
-                 meta=np.array(json.dumps(meta, default=float)))
+                 meta=np.array(json.dumps(meta, default=float)),
+                 **{f"shape_{k}": v for k, v in shapes_at.items()})
 
 
 def _load_checkpoint(path, cfg_hash, n_ranks, comm):
@@ -195,6 +200,7 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
     ckpt = checkpoint_path(out)
     chash = config_hash(cfg)
     seg = 0
+    shapes_at: dict[str, np.ndarray] = {}
     if resume and comm.tompi4py().bcast(os.path.exists(ckpt) if rank0 else None, root=0):
         data = _load_checkpoint(ckpt, chash, n_ranks, comm)
         meta = data["meta"]
@@ -206,11 +212,42 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
                        meta["stats"])
         rec.rows, rec.jumps = list(meta["rows"]), list(meta["jumps"])
         seg = int(meta["segment"])
+        if rank0:
+            shapes_at.update({k[6:]: v for k, v in data.items() if k.startswith("shape_")})
         driver.target = V0 * (1.0 - segments[seg])
         log.info("resumed from %s at step %d", ckpt, meta["step"])
     else:
         rec.record(driver.w, driver.mu, 0, 0, False, t0, True)
-    shapes_at: dict[str, np.ndarray] = {}
+    stop_message = ""
+    try:
+        seg = _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chash,
+                     n_ranks, t0, rank0, progress)
+    except PathError as exc:
+        stop_message = str(exc)
+        log.warning("collapse stopped: %s", exc)
+    stats = dict(vars(driver.stats))
+    wall = time.perf_counter() - t0
+    if not rank0:
+        return None, None
+    finished = driver.done() and seg >= len(segments) and not stop_message
+    ds = _dataset(rec, cfg, model, stats, wall, finished)
+    ds.attrs["stop_message"] = stop_message or ("target reached" if finished
+                                                else "max_steps reached")
+    shapes = []
+    ref = rec.X
+    for label, disp in shapes_at.items():
+        pd = {"displacement": disp, "reference": ref,
+              "radial_displacement": np.einsum("ij,ij->i", disp, ref / np.linalg.norm(
+                  ref, axis=1)[:, None])}
+        shapes.append((f"dV{label}", {"points": ref + disp, "triangles": rec.tris,
+                                      "point_data": pd}))
+    return ds, shapes
+
+
+def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chash, n_ranks,
+           t0, rank0, progress) -> int:
+    """Run the driver through the remaining segments; returns the segment reached."""
+    V0 = model.reference_volume
     last_ckpt = time.perf_counter()
     pending = None
     while True:
@@ -227,7 +264,7 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
             if rank0 and progress is not None:
                 progress(row, len(rec.jumps))
             if time.perf_counter() - last_ckpt > cc.checkpoint_interval:
-                _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks)
+                _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
                 last_ckpt = time.perf_counter()
         if not driver.done():
             break   # max_steps
@@ -238,22 +275,9 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
         if seg >= len(segments):
             break
         driver.target = V0 * (1.0 - segments[seg])
-        _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks)
+        _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
         last_ckpt = time.perf_counter()
-    stats = dict(vars(driver.stats))
-    wall = time.perf_counter() - t0
-    if not rank0:
-        return None, None
-    ds = _dataset(rec, cfg, model, stats, wall, driver.done() and seg >= len(segments))
-    shapes = []
-    ref = rec.X
-    for label, disp in shapes_at.items():
-        pd = {"displacement": disp, "reference": ref,
-              "radial_displacement": np.einsum("ij,ij->i", disp, ref / np.linalg.norm(
-                  ref, axis=1)[:, None])}
-        shapes.append((f"dV{label}", {"points": ref + disp, "triangles": rec.tris,
-                                      "point_data": pd}))
-    return ds, shapes
+    return seg
 
 
 def _record_jump(rec, jump: JumpRecord, problem, item, row_after, driver):
