@@ -69,6 +69,10 @@ from .options import _check
 log = logging.getLogger(__name__)
 
 JUMP_METHODS = ("trust_region", "pseudo_transient")
+#: the chord corrector keeps a factorisation only once corrections are below this
+#: (weighted norm): with a dimple that can slide on a nearly perfect sphere, chord
+#: iterations from a correction of 1e-3 needed 11 iterations where Newton needed 4
+CHORD_BELOW = 1e-4
 
 
 @dataclass(frozen=True)
@@ -87,7 +91,7 @@ class StablePathOptions:
         correction is below ``newton_stol``.
     chord_rate
         Keep the factorisation while corrections shrink at least by this factor
-        (after a first correction below 0.01); 0: full Newton.
+        and are below ``CHORD_BELOW``; 0: full Newton.
     max_correction
         Largest weighted distance between predictor and converged state.
     kick
@@ -333,7 +337,9 @@ class StablePath:
                 return False, it, index
             if nrm <= o.newton_stol:
                 return True, it, index
-            limit = 1e-2 if prev is None else o.chord_rate * prev
+            # chord only in the quadratic regime (corrections below CHORD_BELOW): far from
+            # it the tangent changes too fast along the soft modes of a dented sphere
+            limit = CHORD_BELOW if prev is None else min(o.chord_rate * prev, CHORD_BELOW)
             refactor = o.chord_rate == 0.0 or nrm > limit
             prev = nrm
         return False, o.newton_max_it, index
