@@ -19,6 +19,6 @@ for run in "${@:-${ORDER[@]}}"; do
   [ -f "$out" ] && continue
   resume=""; [ -f "docs/collapse/$run.ckpt.npz" ] && resume="--resume"
   # shellcheck disable=SC2086
-  mpiexec -n 2 .venv/bin/pshell run examples/collapse.toml -o "$out" ${SET[$run]} $resume \
+  mpiexec -n 2 .venv/bin/pshell -v run examples/collapse.toml -o "$out" ${SET[$run]} $resume \
     --no-progress > "docs/collapse/$run.log" 2>&1 || echo "$run failed (see its log)"
 done
