@@ -414,9 +414,10 @@ class StablePath:
             self.dmu = max(min(o.restart_dmu, o.dmu_max), o.dmu_min)
         else:
             # work of the corrector: iterations for full Newton, factorisations
-            # (half the target) for the chord corrector, whose extra solves are cheap
+            # (one fewer than the target) for the chord corrector, whose extra solves
+            # are cheap
             work, target = ((its, o.newton_target_it) if o.chord_rate == 0.0
-                            else (self._newton_factorizations, max(o.newton_target_it // 2, 1)))
+                            else (self._newton_factorizations, max(o.newton_target_it - 1, 1)))
             if work <= target and its <= o.newton_max_it - 2:
                 self.dmu = min(self.dmu * o.grow, o.dmu_max)
             elif work > target + 1:
