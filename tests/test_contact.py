@@ -55,6 +55,26 @@ def pancake(comm):
     return prob, w
 
 
+def _direction(prob, seed, extra_scale=0.0):
+    """A random displacement direction (natural order, so the same on any ranks)."""
+    rng = np.random.default_rng(seed)
+    dv = prob.create_vec()
+    set_natural(prob, dv, rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3,
+                rng.standard_normal(prob.n_extra) * extra_scale)
+    return dv
+
+
+def _assert_second_order(remainder, w, dv):
+    """Remainders at eps = 0.1, 0.05, 0.025 along ``dv`` fall like eps^2."""
+    errs = []
+    for eps in (1e-1, 5e-2, 2.5e-2):
+        w1 = w.copy()
+        w1.axpy(eps, dv)
+        errs.append(remainder(w1, eps))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert (orders > 1.8).all(), (errs, orders)
+
+
 @pytest.mark.mpi
 def test_pancake_has_active_pairs_and_positive_energy(pancake):
     prob, w = pancake
@@ -67,34 +87,22 @@ def test_pancake_has_active_pairs_and_positive_energy(pancake):
 def test_contact_gradient_taylor(pancake):
     prob, w = pancake
     c = prob.contact
-    rng = np.random.default_rng(3)
     u0 = prob.asm.local_displacement(w)
-    v_nat = rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3
-    dv = prob.create_vec()
-    set_natural(prob, dv, v_nat, np.zeros(prob.n_extra))
+    dv = _direction(prob, 3)
     g = prob.create_vec()
     c.add_residual(u0, g)
     slope = g.dot(dv)
     e0 = c.state(u0).energy
-    errs = []
-    for eps in (1e-1, 5e-2, 2.5e-2):
-        w1 = w.copy()
-        w1.axpy(eps, dv)
-        e1 = c.state(prob.asm.local_displacement(w1)).energy
-        errs.append(abs(e1 - e0 - eps * slope))
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert (orders > 1.8).all(), (errs, orders)
+    _assert_second_order(lambda w1, eps: abs(
+        c.state(prob.asm.local_displacement(w1)).energy - e0 - eps * slope), w, dv)
 
 
 @pytest.mark.mpi
 def test_contact_hessian_taylor_and_symmetry(pancake):
     prob, w = pancake
     c = prob.contact
-    rng = np.random.default_rng(4)
     u0 = prob.asm.local_displacement(w)
-    v_nat = rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3
-    dv = prob.create_vec()
-    set_natural(prob, dv, v_nat, np.zeros(prob.n_extra))
+    dv = _direction(prob, 4)
     A = prob.create_matrix()
     A.zeroEntries()
     A.assemble()
@@ -103,17 +111,15 @@ def test_contact_hessian_taylor_and_symmetry(pancake):
     A.mult(dv, Adv)
     g0 = prob.create_vec()
     c.add_residual(u0, g0)
-    errs = []
-    for eps in (1e-1, 5e-2, 2.5e-2):
-        w1 = w.copy()
-        w1.axpy(eps, dv)
+
+    def remainder(w1, eps):
         g1 = prob.create_vec()
         c.add_residual(prob.asm.local_displacement(w1), g1)
         g1.axpy(-1.0, g0)
         g1.axpy(-eps, Adv)
-        errs.append(g1.norm())
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert (orders > 1.8).all(), (errs, orders)
+        return g1.norm()
+
+    _assert_second_order(remainder, w, dv)
     At = A.copy()
     At.transpose()
     At.axpy(-1.0, A)
@@ -128,25 +134,20 @@ def test_full_problem_tangent_taylor_with_contact(pancake):
     if prob.asm.is_last:
         arr[-1] = 1e-4  # some pressure
     mu = prob.V0 * 0.5
-    rng = np.random.default_rng(5)
-    dv = prob.create_vec()
-    set_natural(prob, dv, rng.standard_normal((prob.model.local.n_vertices_global, 3)) * 1e-3,
-                rng.standard_normal(prob.n_extra) * 1e-4)
+    dv = _direction(prob, 5, extra_scale=1e-4)
     J = prob.create_matrix()
     prob.jacobian(w, mu, J)
     F0, F1, Jd = prob.create_vec(), prob.create_vec(), prob.create_vec()
     prob.residual(w, mu, F0)
     J.mult(dv, Jd)
-    errs = []
-    for eps in (1e-1, 5e-2, 2.5e-2):
-        w1 = w.copy()
-        w1.axpy(eps, dv)
+
+    def remainder(w1, eps):
         prob.residual(w1, mu, F1)
         F1.axpy(-1.0, F0)
         F1.axpy(-eps, Jd)
-        errs.append(F1.norm())
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert (orders > 1.8).all(), (errs, orders)
+        return F1.norm()
+
+    _assert_second_order(remainder, w, dv)
 
 
 @pytest.mark.mpi
