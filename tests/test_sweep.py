@@ -113,7 +113,9 @@ def test_bad_spec_fails_before_any_run(tmp_path):
 # runs ---------------------------------------------------------------------------
 
 def _merged(folder):
+    """The merged Dataset without what only says when it was made."""
     ds = xr.load_dataset(folder / "sweep.nc")
+    ds.attrs.pop("date_utc", None)
     return ds.drop_vars("wall_time_s")
 
 
