@@ -378,7 +378,7 @@ class StablePath:
                     log.info("step %d: mu = %.10g, %d Newton iterations, %d factorisations",
                              self.step + 1, mu_new, its, self.stats.factorizations - f0)
                     w_pred.destroy()
-                    self._accept(w, mu_new, its, f0, jumped=False)
+                    self._accept(w, mu_new, its, jumped=False)
                     yield self._point(its, f0, False)
                     break
                 self.stats.rejected_steps += 1
@@ -401,7 +401,7 @@ class StablePath:
                 w_pred.destroy()
                 break
 
-    def _accept(self, w: PETSc.Vec, mu: float, its: int, f0: int, jumped: bool) -> None:
+    def _accept(self, w: PETSc.Vec, mu: float, its: int, jumped: bool) -> None:
         o = self.opts
         if self.w_prev is not None:
             self.w_prev.destroy()
@@ -473,14 +473,12 @@ class StablePath:
         e_before = (self.prob.energy(self.w, self.mu)
                     + (mu - self.mu) * self._dL_dmu(self.w, self.mu))
         v, index_before = self._lowest_mode(start, mu)
-        w = start.copy()
         trial = []
         for sgn in (1.0, -1.0):
             t = start.copy()
             t.axpy(sgn * o.kick, v)
             trial.append((self.lagrangian(t, mu), sgn, t))
         trial.sort(key=lambda item: item[0])
-        w.destroy()
         w = trial[0][2]
         trial[1][2].destroy()
         v.destroy()
@@ -502,12 +500,12 @@ class StablePath:
         if dist < o.jump_min_move or e_before - e_after <= 1e-6 * abs(e_before):
             log.info("descent at mu = %.8g came back (distance %.3g, energy drop %.3g): "
                      "a step, not a jump", mu, dist, e_before - e_after)
-            self._accept(w, mu, o.newton_target_it + 1, 0, jumped=False)
+            self._accept(w, mu, o.newton_target_it + 1, jumped=False)
             return None
         rec = JumpRecord(mu=mu, mu_last_stable=self.mu, energy_before=e_before,
                          energy_after=e_after, index_before=index_before,
                          distance=dist, descent_iterations=its, w_before=self.w.copy())
-        self._accept(w, mu, 0, 0, jumped=True)
+        self._accept(w, mu, 0, jumped=True)
         if rec.energy_drop < 0:
             log.warning("energy rose by %.3g at the jump at mu = %.8g", -rec.energy_drop, mu)
         return rec

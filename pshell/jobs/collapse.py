@@ -259,7 +259,7 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
             row = rec.record(item.w, item.mu, item.newton_its, item.factorizations,
                              item.jumped, t0, check)
             if pending is not None:
-                _record_jump(rec, pending, problem, item, row, driver)
+                _record_jump(rec, pending, row)
                 pending = None
             if rank0 and progress is not None:
                 progress(row, len(rec.jumps))
@@ -280,7 +280,7 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
     return seg
 
 
-def _record_jump(rec, jump: JumpRecord, problem, item, row_after, driver):
+def _record_jump(rec, jump: JumpRecord, row_after):
     if row_after is None:
         return
     before = rec.rows[-2] if len(rec.rows) >= 2 else rec.rows[-1]
