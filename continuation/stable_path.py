@@ -73,6 +73,13 @@ JUMP_METHODS = ("trust_region", "pseudo_transient")
 #: (weighted norm): with a dimple that can slide on a nearly perfect sphere, chord
 #: iterations from a correction of 1e-3 needed 11 iterations where Newton needed 4
 CHORD_BELOW = 1e-4
+#: a carried factorisation (previous accepted state) is given up once a correction
+#: shrinks by less than this factor: the solves are ~1/40 of a factorisation, so a
+#: slow linear rate still pays, a stall does not
+CARRY_RATE = 0.8
+#: steps of a descent taken with one factorisation at most (each still has to lower
+#: the Lagrangian): a solve and two kernel evaluations cost ~1/20 of a factorisation
+DESCENT_REUSE = 4
 
 
 @dataclass(frozen=True)
@@ -92,6 +99,11 @@ class StablePathOptions:
     chord_rate
         Keep the factorisation while corrections shrink at least by this factor
         and are below ``CHORD_BELOW``; 0: full Newton.
+    carry_max_it
+        Chord iterations with the factorisation of the previous accepted state
+        before any new one (0: none).  When they converge the step costs one
+        factorisation, at the converged state, which gives its inertia and is
+        carried to the next step.
     max_correction
         Largest weighted distance between predictor and converged state.
     kick
@@ -116,6 +128,7 @@ class StablePathOptions:
     newton_target_it: int = 3
     newton_stol: float = 1e-9
     chord_rate: float = 0.5
+    carry_max_it: int = 16
     max_correction: float = 2.0
     kick: float = 0.05
     descent_max_it: int = 400
@@ -138,7 +151,7 @@ class StablePathOptions:
         _check(isinstance(self.grow, int | float) and 1.0 < self.grow <= 4.0,
                f"collapse grow must be in (1, 4], got {self.grow!r}")
         for name, low in (("newton_max_it", 1), ("newton_target_it", 1), ("descent_max_it", 1),
-                          ("max_steps", 1)):
+                          ("max_steps", 1), ("carry_max_it", 0)):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= low,
                    f"collapse {name} must be an integer >= {low}, got {v!r}")
@@ -235,6 +248,7 @@ class StablePath:
         self._J: PETSc.Mat | None = None
         self._fact: Factorization | None = None
         self._newton_factorizations = 0
+        self._carry: str | None = None
         self._version = None
         self._refresh(self.w)
 
@@ -255,6 +269,7 @@ class StablePath:
         self.stats = PathStats(**stats)
         self._version = None
         self._refresh(self.w, force=True)
+        self._carry = "near" if self.step > 0 else None
 
     def done(self) -> bool:
         return self.sign * (self.target - self.mu) <= 1e-12 * max(1.0, abs(self.target))
@@ -333,7 +348,12 @@ class StablePath:
             w.axpy(-1.0, self.dw)
             self.stats.newton_iterations += 1
             nrm = self.norm(self.dw)
-            if not math.isfinite(nrm) or nrm > 10.0 * o.max_correction:
+            log.debug("Newton %d (%s): |dw| = %.3e", it, "new" if refactor else "chord", nrm)
+            if not math.isfinite(nrm) or nrm > o.max_correction:
+                return False, it, index
+            # past a fold Newton wanders (corrections growing from the third on, for
+            # all the iterations left): a shorter step is cheaper than waiting
+            if it >= 3 and prev is not None and nrm > prev:
                 return False, it, index
             if nrm <= o.newton_stol:
                 return True, it, index
@@ -343,6 +363,62 @@ class StablePath:
             refactor = o.chord_rate == 0.0 or nrm > limit
             prev = nrm
         return False, o.newton_max_it, index
+
+    def _carried(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int]:
+        """Chord iterations in place with the carried factorisation of the last
+        accepted state; on convergence one factorisation at the converged state
+        gives the index.  Returns (converged, iterations, index); on a stall the
+        state is left where the iterations got to when they made progress."""
+        o = self.opts
+        start = w.copy()
+        first = prev = None
+        for it in range(1, o.carry_max_it + 1):
+            self.prob.residual(w, mu, self.F)
+            if not math.isfinite(self.F.norm()):
+                break
+            self._fact.solve(self.F, self.dw)
+            w.axpy(-1.0, self.dw)
+            self.stats.newton_iterations += 1
+            nrm = self.norm(self.dw)
+            log.debug("carried chord %d: |dw| = %.3e", it, nrm)
+            if not math.isfinite(nrm):
+                break
+            # linear convergence at rate rho leaves an error of about nrm rho / (1 - rho)
+            rho = nrm / prev if prev else 1.0
+            if nrm <= o.newton_stol or (rho < CARRY_RATE and nrm * rho / (1.0 - rho)
+                                        <= o.newton_stol):
+                start.destroy()
+                index = self._factor(w, mu)
+                self._newton_factorizations = 1
+                return True, it, index
+            if first is None:
+                first = nrm
+            elif nrm > CARRY_RATE * prev:
+                break
+            prev = nrm
+        if first is None or not (math.isfinite(nrm) and nrm < first):
+            start.copy(w)
+        start.destroy()
+        return False, o.carry_max_it, -1
+
+    def _correct(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int, bool]:
+        """The corrector: carried chord iterations first, Newton when they stall.
+        Returns (converged, iterations, index, carried)."""
+        if self.opts.carry_max_it and self._carry and (self._fact is not None
+                                                       or self._carry != "exact"):
+            if self._carry != "exact":
+                # the last factorisation was one correction away from the accepted
+                # state (Newton, descent) or is gone (resume): redo it at the state,
+                # so that a resumed run repeats the uninterrupted one exactly
+                self._factor(self.w, self.mu)
+            self._carry = None
+            ok, its, index = self._carried(w, mu)
+            if ok:
+                return ok, its, index, True
+            log.debug("carried factorisation stalled at mu = %.10g", mu)
+        self._carry = None
+        ok, its, index = self._newton(w, mu)
+        return ok, its, index, False
 
     def _predict(self, mu_new: float) -> PETSc.Vec:
         w = self.w.copy()
@@ -365,11 +441,12 @@ class StablePath:
                 w = self._predict(mu_new)
                 self._refresh(w)
                 w_pred = w.copy()
-                ok, its, index = self._newton(w, mu_new)
+                ok, its, index, carried = self._correct(w, mu_new)
                 if ok:
                     self._refresh(w)
                     if getattr(self.prob, "pattern_version", 0) != self._version:
                         ok, its, index = self._newton(w, mu_new)
+                        carried = False
                 moved = w.copy()
                 moved.axpy(-1.0, w_pred)
                 far = self.norm(moved) > o.max_correction
@@ -378,7 +455,7 @@ class StablePath:
                     log.info("step %d: mu = %.10g, %d Newton iterations, %d factorisations",
                              self.step + 1, mu_new, its, self.stats.factorizations - f0)
                     w_pred.destroy()
-                    self._accept(w, mu_new, its, jumped=False)
+                    self._accept(w, mu_new, its, jumped=False, carried=carried)
                     yield self._point(its, f0, False)
                     break
                 self.stats.rejected_steps += 1
@@ -401,8 +478,12 @@ class StablePath:
                 w_pred.destroy()
                 break
 
-    def _accept(self, w: PETSc.Vec, mu: float, its: int, jumped: bool) -> None:
+    def _accept(self, w: PETSc.Vec, mu: float, its: int, jumped: bool,
+                carried: bool = False) -> None:
         o = self.opts
+        # every path to here ends with a factorisation at the accepted state (carried
+        # chord) or within the last Newton correction of it
+        self._carry = "exact" if carried else "near"
         if self.w_prev is not None:
             self.w_prev.destroy()
         self.w_prev, self.mu_prev = (None, None) if jumped else (self.w, self.mu)
@@ -412,6 +493,9 @@ class StablePath:
         self.step += 1
         if jumped:
             self.dmu = max(min(o.restart_dmu, o.dmu_max), o.dmu_min)
+        elif carried:
+            if its <= o.carry_max_it // 2:
+                self.dmu = min(self.dmu * o.grow, o.dmu_max)
         else:
             # work of the corrector: iterations for full Newton, factorisations
             # (one fewer than the target) for the chord corrector, whose extra solves
@@ -513,7 +597,12 @@ class StablePath:
     def _descend(self, w: PETSc.Vec, mu: float, method: str) -> int:
         """Shifted Newton (or pseudo-transient) descent at fixed ``mu``, in place,
         to a converged state of index 0; returns the factorisations used.  When
-        the chosen method fails, the jump tries the other one from the same kick."""
+        the chosen method fails, the jump tries the other one from the same kick.
+
+        After an accepted step the same factorisation is tried again (up to
+        ``DESCENT_REUSE`` times): a step it gives is taken under the same rule
+        (``L`` falls; for pseudo-transient the residual falls), otherwise the
+        tangent is factorised anew at the current state."""
         o = self.opts
         pt = method == "pseudo_transient"
         self._refresh(w)
@@ -524,42 +613,54 @@ class StablePath:
         L = self.lagrangian(w, mu)
         r_old = self.F.norm()
         trial = w.duplicate()
-        for it in range(1, o.descent_max_it + 1):
-            self.stats.descent_iterations += 1
+        facts = 0
+        reuse = 0       # steps taken with the current factorisation since it was made
+        while True:
             if self._refresh_changed(w):
                 L = self.lagrangian(w, mu)
+                reuse = 0
             self.prob.residual(w, mu, self.F)
-            index = self._factor(w, mu, c)
-            if index > 0:
-                c = max(4.0 * c, scale * 1e-6)
-                continue
+            if reuse == 0:
+                if facts >= o.descent_max_it:
+                    break
+                facts += 1
+                self.stats.descent_iterations += 1
+                index = self._factor(w, mu, c)
+                if index > 0:
+                    c = max(4.0 * c, scale * 1e-6)
+                    continue
             self._fact.solve(self.F, self.dw)
             w.copy(trial)
             trial.axpy(-1.0, self.dw)
             step = self.norm(self.dw)
             L_new = self.lagrangian(trial, mu)
             r_new = self.F.norm()
-            accept = (pt and r_new <= 10.0 * r_old) or (
+            accept = (pt and r_new <= (1.0 if reuse else 10.0) * r_old) or (
                 not pt and L_new <= L + 1e-13 * abs(L) + 1e-300)
-            if step <= o.newton_stol:
+            if step <= o.newton_stol and reuse == 0:
                 trial.copy(w)
                 if c == 0.0:
                     trial.destroy()
-                    return it
+                    return facts
                 c = 0.0     # an equilibrium: verify it with the unshifted tangent
                 continue
-            if not accept:
+            if not accept or step <= o.newton_stol:
+                if reuse:   # the old factorisation no longer serves: a new one here
+                    reuse = 0
+                    continue
                 c = max(4.0 * c, scale * 1e-6)
                 continue
             trial.copy(w)
             L = L_new
-            if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
-                c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
-            else:
-                c /= 3.0
+            if reuse == 0:
+                if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
+                    c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
+                else:
+                    c /= 3.0
+                if c < c_min:
+                    c = 0.0
             r_old = r_new
-            if c < c_min:
-                c = 0.0
+            reuse = 0 if reuse >= DESCENT_REUSE else reuse + 1
         trial.destroy()
         raise PathError(f"the descent at mu = {mu:.10g} did not reach a stable state in "
                         f"{o.descent_max_it} factorisations")

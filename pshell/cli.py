@@ -1,4 +1,4 @@
-"""Command line: ``pshell run | diagram | sweep | plot-pc | solve | buckle | info | demo``.
+"""Command line: ``pshell run | diagram | energy | sweep | plot-pc | solve | buckle | info | demo``.
 
 Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
@@ -148,6 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-step variable on the y axis (default pressure_over_pci)")
     p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
     p.set_defaults(func=cmd_diagram)
+    p = sub.add_parser("energy", help="U / (E h^5/2 R^1/2) of collapse runs on one plot "
+                                      "(no MPI needed)")
+    p.add_argument("files", nargs="+", help="collapse Datasets written by pshell run")
+    p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
+    p.set_defaults(func=cmd_energy)
     p = sub.add_parser("sweep", help="run or resume a sweep of runs (one mpiexec for all)")
     p.add_argument("spec", help="sweep TOML: base = \"run.toml\" and [axes] mapping "
                                 "section.key to lists (see pshell.sweeps.spec)")
@@ -373,6 +378,20 @@ class _Progress:
 
     def close(self) -> None:
         self.bar.close()
+
+
+def cmd_energy(args) -> int:
+    from pshell.plots.collapse import plot_energy_scaling
+
+    _check_figure(args.output)
+    datasets = [_load(f) for f in args.files]
+    for f, ds in zip(args.files, datasets, strict=True):
+        if ds.attrs.get("control") != "collapse":
+            raise InputError(f"{f!r} is not a collapse run (load.control = \"collapse\")")
+    if _rank() == 0:
+        plot_energy_scaling(datasets, args.output)
+    _say(f"wrote {args.output}")
+    return 0
 
 
 def cmd_diagram(args) -> int:

@@ -50,6 +50,9 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      newton_max_it = 12, newton_target_it = 4, newton_stol = 1e-8
                      chord_rate = 0.5        keep the factorisation while corrections
                                              shrink by this factor (0: full Newton)
+                     carry_max_it = 16       chord iterations with the previous
+                                             state's factorisation before a new one
+                                             (0: none; continuation.stable_path)
                      max_correction = 2.0    largest corrector move (RMS / h)
                      jump_method = "trust_region"   or "pseudo_transient"
                      kick = 0.05             kick along the unstable mode (RMS / h)
@@ -101,7 +104,7 @@ SCHEMA: dict[str, dict[str, object]] = {
     "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-4, "step_max": 0.02,
                  "restart_step": 0.001, "grow": 1.6, "newton_max_it": 12,
                  "newton_target_it": 4, "newton_stol": 1e-8, "chord_rate": 0.5,
-                 "max_correction": 2.0,
+                 "carry_max_it": 16, "max_correction": 2.0,
                  "jump_method": "trust_region", "kick": 0.05, "descent_max_it": 400,
                  "contact": True, "contact_stiffness": 1000.0, "contact_range": 2.0,
                  "contact_exclusion": 4.0, "contact_margin": 0.5,
@@ -291,7 +294,7 @@ def collapse_config(c: dict) -> CollapseConfig:
             dmu=c["step"], dmu_min=c["step_min"], dmu_max=c["step_max"], grow=c["grow"],
             newton_max_it=c["newton_max_it"], newton_target_it=c["newton_target_it"],
             newton_stol=c["newton_stol"], chord_rate=c["chord_rate"],
-            max_correction=c["max_correction"], kick=c["kick"],
+            carry_max_it=c["carry_max_it"], max_correction=c["max_correction"], kick=c["kick"],
             descent_max_it=c["descent_max_it"], jump_method=c["jump_method"],
             restart_dmu=c["restart_step"], max_steps=c["max_steps"])
     except OptionsError as exc:

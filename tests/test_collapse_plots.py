@@ -9,7 +9,7 @@ import pytest
 import xarray as xr
 
 from pshell.errors import InputError
-from pshell.plots.collapse import energy_fit, plot_collapse
+from pshell.plots.collapse import energy_fit, plot_collapse, plot_energy_scaling
 from pshell.plots.shapes import render_shape
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -129,4 +129,22 @@ def test_render_shape_bad_input(tmp_path):
         render_shape(pts, tris, pts[:, 2], str(tmp_path / "x.png"), axis=(0, 0, 0))
     with pytest.raises(InputError, match="indices"):
         render_shape(pts, tris + len(pts), pts[:, 2], str(tmp_path / "x.png"))
+    assert os.listdir(tmp_path) == []
+
+
+def test_energy_scaling_of_several_runs(tmp_path):
+    runs = []
+    for rh in (30.0, 110.0):
+        ds = collapse_dataset()
+        ds.attrs.update(shell_slenderness=rh, pogorelov_scale=rh**-2.5)
+        runs.append(ds)
+    plot_energy_scaling(runs, str(tmp_path / "energy.png"))
+    assert_only_png(tmp_path, "energy.png")
+
+
+def test_energy_scaling_refuses_runs_without_scale(tmp_path):
+    with pytest.raises(InputError, match="no pogorelov_scale"):
+        plot_energy_scaling([collapse_dataset()], str(tmp_path / "energy.png"))
+    with pytest.raises(InputError, match="is not a collapse run"):
+        plot_energy_scaling([collapse_dataset(contact=False)], str(tmp_path / "energy.png"))
     assert os.listdir(tmp_path) == []

@@ -108,3 +108,25 @@ def test_options_are_validated():
                 {"jump_method": "magic"}, {"newton_max_it": 0}, {"kick": float("nan")}):
         with pytest.raises(OptionsError):
             StablePathOptions(**bad)
+
+
+@pytest.mark.mpi
+def test_carried_factorisation_saves_factorisations_and_changes_no_state():
+    """Chord iterations with the previous state's factorisation (carry_max_it) reach
+    the same states and the same jump as full Newton, with fewer factorisations."""
+    k = 0.5
+    prob = snap_spring(k)
+    x0 = _left_well(k, -2.0)
+    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
+    kw = dict(dmu=0.05, dmu_min=1e-7, dmu_max=0.05, restart_dmu=0.05, grow=1.01)
+    runs = [_trace(prob, w0, -2.0, 2.0, carry_max_it=n, **kw) for n in (0, 16)]
+    (p0, pts0, j0), (p1, pts1, j1) = runs
+    assert len(j0) == len(j1) == 1 and abs(j0[0].mu - j1[0].mu) < 1e-6
+    assert p1.stats.factorizations < 0.75 * p0.stats.factorizations, (
+        p1.stats.factorizations, p0.stats.factorizations)
+    # the states of both runs at the parameter values they share
+    before = {round(mu, 9): x for mu, x, _ in pts0}
+    shared = [(x, before[round(mu, 9)]) for mu, x, _ in pts1 if round(mu, 9) in before]
+    assert len(shared) > 20
+    for x1, x0_ in shared:
+        assert np.abs(x1 - x0_).max() < 1e-7

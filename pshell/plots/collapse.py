@@ -72,6 +72,80 @@ def _title(attrs) -> str:
     return ", ".join(parts)
 
 
+def _save(fig, plt, path: str) -> None:
+    """Write ``fig`` to ``path`` atomically in the format of its suffix."""
+    from pshell.io import atomic_path
+
+    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    if fmt not in fig.canvas.get_supported_filetypes():
+        plt.close(fig)
+        raise InputError(f"{path}: unsupported image format {fmt!r} (allowed: "
+                         f"{', '.join(sorted(fig.canvas.get_supported_filetypes()))})")
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=130, format=fmt)
+    finally:
+        plt.close(fig)
+
+
+def plot_energy_scaling(datasets, path: str) -> None:
+    """Draw ``U / (E h^{5/2} R^{1/2})`` against ``ΔV/V0`` of several collapse runs
+    on log–log axes, with Pogorelov's slope 3/4 for reference.
+
+    Parameters
+    ----------
+    datasets : sequence of xarray.Dataset
+        Collapse runs carrying the attribute ``pogorelov_scale``
+        (``E h^{5/2} R^{1/2}``, units of ``E R³``); the legend gives each run's
+        ``R/h``, mesh level and fitted ``β`` (when present).
+    path : str
+        Output image (written atomically; format from the suffix).
+
+    Raises
+    ------
+    InputError
+        A dataset is not a collapse run or has no ``pogorelov_scale``.
+    """
+    for ds in datasets:
+        check_collapse(ds)
+        if _finite_attr(ds.attrs, "pogorelov_scale") is None:
+            where = ds.encoding.get("source") or "a dataset"
+            raise InputError(f"{where} has no pogorelov_scale attribute (not a collapse run "
+                             f"of pshell run)")
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    anchors = []    # median of U / scale / x^(3/4) over x > 0.1 per run: places the slope
+    for n, ds in enumerate(datasets):
+        x = np.asarray(ds["dV_over_V0"].values, dtype=np.float64)
+        U = sum(np.asarray(ds[k].values, dtype=np.float64) for k, _, _ in PARTS)
+        ok = np.isfinite(x) & np.isfinite(U) & (x > 1e-6) & (U > 0)
+        scale = float(ds.attrs["pogorelov_scale"])
+        label = _title(ds.attrs).replace("collapse, ", "")
+        fit = energy_fit(ds.attrs)
+        if fit is not None:
+            label += f", β = {fit[0]:.3f}" + (f" ± {fit[1]:.3f}" if fit[1] is not None else "")
+        ax.plot(x[ok], U[ok] / scale, "-", color=f"C{n % 10}", lw=1.3, label=label)
+        deep = ok & (x > 0.1)
+        if np.any(deep):
+            anchors.append(float(np.median(U[deep] / scale / x[deep] ** 0.75)))
+    if anchors:
+        xs = np.geomspace(0.05, 0.9, 20)
+        ax.plot(xs, 0.5 * min(anchors) * xs**0.75, "k--", lw=1.0, label="slope 3/4 (Pogorelov)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(LABELS["dV_over_V0"])
+    ax.set_ylabel(r"$U / (E\, h^{5/2} R^{1/2})$")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    _save(fig, plt, path)
+
+
 def plot_collapse(ds, path: str, title: str | None = None) -> None:
     """Draw the pressure and energy of a collapse run into ``path`` (atomically).
 
@@ -104,8 +178,6 @@ def plot_collapse(ds, path: str, title: str | None = None) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from pshell.io import atomic_path
 
     x = np.asarray(ds["dV_over_V0"].values, dtype=np.float64)
     p = np.asarray(ds["pressure_over_pci"].values, dtype=np.float64)
@@ -158,13 +230,4 @@ def plot_collapse(ds, path: str, title: str | None = None) -> None:
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
-    if fmt not in fig.canvas.get_supported_filetypes():
-        plt.close(fig)
-        raise InputError(f"{path}: unsupported image format {fmt!r} (allowed: "
-                         f"{', '.join(sorted(fig.canvas.get_supported_filetypes()))})")
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=130, format=fmt)
-    finally:
-        plt.close(fig)
+    _save(fig, plt, path)

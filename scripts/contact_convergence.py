@@ -1,0 +1,146 @@
+"""Does a collapsed state converge as the contact stiffness grows?
+
+    mpiexec -n 2 python scripts/contact_convergence.py CKPT.npz OUT.json --level 4 \
+        [--slenderness 50] [--kappa 250 500 1000 ...]
+
+Takes the state of a collapse checkpoint (written on the same number of ranks,
+from ``examples/collapse.toml`` at the given level and slenderness), and solves
+the equilibrium at its volume again with the contact stiffness
+``kappa`` (``k = kappa p_ci / (2 pi delta^3)``) raised step by step, each solve
+starting from the previous one (Newton with MUMPS, contact candidates renewed
+every iteration).  Writes per ``kappa``: the energies (membrane, bending,
+contact), the pressure, the smallest gap (search and brute force), the contact
+area and the stability index, with the provenance of the run.
+
+With the cubic penalty the sheets sit where ``2 pi k (delta - g)^3`` carries the
+contact pressure, so ``delta - g`` falls like ``kappa^(-1/3)`` and the elastic
+energy converges at that rate; the JSON records the observed rate of the
+successive differences.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+
+import numpy as np
+import petsc4py
+
+
+def _newton(problem, w, mu, fact_prefix, tol=1e-9, max_it=40):
+    from stability.inertia import Factorization
+
+    F = problem.create_vec()
+    dw = problem.create_vec()
+    J = fact = None
+    version = None
+    for it in range(1, max_it + 1):
+        problem.refresh(w)
+        if J is None or problem.pattern_version != version:
+            for obj in (fact, J):
+                if obj is not None:
+                    obj.destroy()
+            J, fact, version = problem.create_matrix(), None, problem.pattern_version
+        problem.residual(w, mu, F)
+        problem.jacobian(w, mu, J)
+        if fact is None:
+            fact = Factorization(J, fact_prefix)
+        else:
+            fact.refactor(J)
+        fact.solve(F, dw)
+        w.axpy(-1.0, dw)
+        nrm = math.sqrt(max(problem.inner(dw, dw), 0.0))
+        if nrm < tol:
+            problem.jacobian(w, mu, J)
+            fact.refactor(J)
+            index = fact.inertia().index(problem.n_constraints)
+            fact.destroy()
+            J.destroy()
+            return it, index
+        if not math.isfinite(nrm):
+            break
+    raise RuntimeError(f"Newton did not converge in {max_it} iterations (last |dw| = {nrm:.3g})")
+
+
+def main() -> None:
+    petsc4py.init(sys.argv[:1])
+    from petsc4py import PETSc
+
+    sys.path.insert(0, ".")
+    from pshell.config import load_config
+    from pshell.io import atomic_path, provenance
+    from pshell.jobs.collapse import _Recorder, _scatter
+    from pshell.problems.collapse import CollapseProblem
+    from pshell.shell.contact import brute_force_min_gap
+    from pshell.shell.model import build_model
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("out")
+    ap.add_argument("--level", type=int, required=True)
+    ap.add_argument("--slenderness", type=float, default=50.0)
+    ap.add_argument("--kappa", type=float, nargs="+",
+                    default=[250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0])
+    args = ap.parse_args()
+    comm = PETSc.COMM_WORLD
+    mpi = comm.tompi4py()
+    cfg = load_config("examples/collapse.toml", [f"mesh.level={args.level}",
+                                                 f"shell.slenderness={args.slenderness}"])
+    model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, comm)
+    h = cfg.shell.thickness
+    p_ci = cfg.shell.material.p_classical(cfg.shell.slenderness)
+    data = None
+    if mpi.rank == 0:
+        with np.load(args.checkpoint) as z:
+            data = {"w": z["w"], "meta": json.loads(str(z["meta"]))}
+    meta = mpi.bcast(data["meta"] if data else None, root=0)
+    if meta["n_ranks"] != mpi.size:
+        raise SystemExit(f"the checkpoint was written on {meta['n_ranks']} ranks; "
+                         f"run this on as many")
+    mu = float(meta["mu"])
+    rows = []
+    w = None
+    for kappa in sorted(args.kappa):
+        problem = CollapseProblem(model, replace(cfg.collapse.contact, stiffness=kappa))
+        if w is None:
+            w = _scatter(data["w"] if data else None, problem.create_vec())
+        its, index = _newton(problem, w, mu, "cc_")
+        obs = problem.observe(w, mu)
+        rec = _Recorder(model, problem, cfg)
+        x = rec.shape(w)
+        gap = brute_force_min_gap(rec.X, x, rec.exclusion) / h if x is not None else None
+        c = problem.contact
+        row = {"kappa": kappa, "newton_its": its, "n_negative": index,
+               "dV_over_V0": obs["dV_over_V0"], "pressure_over_pci": obs["pressure"] / p_ci,
+               "energy_membrane": obs["energy_membrane"], "energy_bending": obs["energy_bending"],
+               "energy_contact": obs["energy_contact"],
+               "energy_elastic": obs["energy_membrane"] + obs["energy_bending"],
+               "min_gap_over_h": obs["min_gap_over_h"], "min_gap_brute_over_h": gap,
+               "contact_area": obs["contact_area"], "n_contact_pairs": obs["n_contact_pairs"],
+               "contact_range_over_h": c.delta / h}
+        rows.append(row)
+        if mpi.rank == 0:
+            print(" ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in row.items()), flush=True)
+    if mpi.rank != 0:
+        return
+    # observed rates of the successive differences (kappa doubles between rows)
+    rates = {}
+    for name in ("energy_elastic", "pressure_over_pci", "min_gap_over_h", "contact_area"):
+        v = np.array([r[name] for r in rows])
+        d = np.abs(np.diff(v))
+        rates[name] = [float(np.log2(d[i] / d[i + 1])) if d[i + 1] > 0 else None
+                       for i in range(len(d) - 1)]
+    out = {"meta": {**provenance(), "checkpoint": args.checkpoint, "level": args.level,
+                    "slenderness": args.slenderness, "checkpoint_step": meta["step"]},
+           "rows": rows, "observed_rates_per_doubling": rates}
+    with atomic_path(args.out) as tmp, open(tmp, "w") as fh:
+        json.dump(out, fh, indent=1, default=float)
+    print(json.dumps(rates))
+
+
+if __name__ == "__main__":
+    main()
