@@ -80,6 +80,8 @@ CARRY_RATE = 0.8
 #: steps of a descent taken with one factorisation at most (each still has to lower
 #: the Lagrangian): a solve and two kernel evaluations cost ~1/20 of a factorisation
 DESCENT_REUSE = 4
+#: step fractions tried along a shifted-Newton direction that raised the Lagrangian
+BACKTRACK = (0.5, 0.25)
 
 
 @dataclass(frozen=True)
@@ -249,6 +251,7 @@ class StablePath:
         self._fact: Factorization | None = None
         self._newton_factorizations = 0
         self._carry: str | None = None
+        self._carry_skip = self._carry_stalls = 0
         self._version = None
         self._refresh(self.w)
 
@@ -257,11 +260,16 @@ class StablePath:
         """The driver's state for a checkpoint (Vecs are the driver's own)."""
         return {"mu": self.mu, "dmu": self.dmu, "step": self.step, "w": self.w,
                 "w_prev": self.w_prev, "mu_prev": self.mu_prev,
-                "stats": dict(vars(self.stats))}
+                "stats": dict(vars(self.stats)),
+                "carry": {"skip": self._carry_skip, "stalls": self._carry_stalls}}
 
     def restore(self, mu: float, dmu: float, step: int, w: PETSc.Vec,
-                w_prev: PETSc.Vec | None, mu_prev: float | None, stats: dict) -> None:
+                w_prev: PETSc.Vec | None, mu_prev: float | None, stats: dict,
+                carry: dict | None = None) -> None:
         """Resume from :meth:`state` values (vectors are copied)."""
+        carry = carry or {}
+        self._carry_skip = int(carry.get("skip", 0))
+        self._carry_stalls = int(carry.get("stalls", 0))
         self.mu, self.dmu, self.step = float(mu), float(dmu), int(step)
         self.w = w.copy()
         self.w_prev = None if w_prev is None else w_prev.copy()
@@ -334,7 +342,7 @@ class StablePath:
         factorisation (at most a few corrections away from the converged state)."""
         o = self.opts
         index = -1
-        prev = None
+        prev = first = None
         refactor = True
         f0 = self.stats.factorizations
         for it in range(1, o.newton_max_it + 1):
@@ -351,9 +359,13 @@ class StablePath:
             log.debug("Newton %d (%s): |dw| = %.3e", it, "new" if refactor else "chord", nrm)
             if not math.isfinite(nrm) or nrm > o.max_correction:
                 return False, it, index
-            # past a fold Newton wanders (corrections growing from the third on, for
-            # all the iterations left): a shorter step is cheaper than waiting
-            if it >= 3 and prev is not None and nrm > prev:
+            # past a fold Newton wanders (from the third iteration on, corrections growing
+            # and larger than the first, for all the iterations left): a shorter step is
+            # cheaper.  Along the soft modes of a dented sphere the second correction is
+            # often ten times the first, and the third smaller again: that converges
+            if first is None:
+                first = nrm
+            elif it >= 3 and nrm > first and nrm > prev:
                 return False, it, index
             if nrm <= o.newton_stol:
                 return True, it, index
@@ -404,8 +416,10 @@ class StablePath:
     def _correct(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int, bool]:
         """The corrector: carried chord iterations first, Newton when they stall.
         Returns (converged, iterations, index, carried)."""
-        if self.opts.carry_max_it and self._carry and (self._fact is not None
-                                                       or self._carry != "exact"):
+        if self._carry_skip > 0:
+            self._carry_skip -= 1
+        elif self.opts.carry_max_it and self._carry and (self._fact is not None
+                                                         or self._carry != "exact"):
             if self._carry != "exact":
                 # the last factorisation was one correction away from the accepted
                 # state (Newton, descent) or is gone (resume): redo it at the state,
@@ -414,8 +428,14 @@ class StablePath:
             self._carry = None
             ok, its, index = self._carried(w, mu)
             if ok:
+                self._carry_stalls = 0
                 return ok, its, index, True
-            log.debug("carried factorisation stalled at mu = %.10g", mu)
+            # along a nearly free mode (a dimple sliding on a nearly perfect sphere) the
+            # old tangent is useless: try it again only after 1, 2, 4, ... <= 16 steps
+            self._carry_skip = min(2 ** self._carry_stalls, 16)
+            self._carry_stalls += 1
+            log.debug("carried factorisation stalled at mu = %.10g (next try in %d steps)",
+                      mu, self._carry_skip)
         self._carry = None
         ok, its, index = self._newton(w, mu)
         return ok, its, index, False
@@ -637,6 +657,8 @@ class StablePath:
             r_new = self.F.norm()
             accept = (pt and r_new <= (1.0 if reuse else 10.0) * r_old) or (
                 not pt and L_new <= L + 1e-13 * abs(L) + 1e-300)
+            log.debug("descent: %d factorisations, reuse %d, c = %.3g, |dw| = %.3e, "
+                      "dL = %.3e, accept %s", facts, reuse, c, step, L_new - L, accept)
             if step <= o.newton_stol and reuse == 0:
                 trial.copy(w)
                 if c == 0.0:
@@ -644,6 +666,22 @@ class StablePath:
                     return facts
                 c = 0.0     # an equilibrium: verify it with the unshifted tangent
                 continue
+            if not accept and not pt and reuse == 0:
+                # backtrack along the same direction before a larger shift: a
+                # Lagrangian costs ~1/20 of the factorisation a new shift needs
+                for alpha in BACKTRACK:
+                    w.copy(trial)
+                    trial.axpy(-alpha, self.dw)
+                    L_new = self.lagrangian(trial, mu)
+                    if L_new <= L + 1e-13 * abs(L) + 1e-300:
+                        accept = True
+                        r_new = self.F.norm()
+                        break
+                if accept:
+                    trial.copy(w)
+                    L, r_old = L_new, r_new
+                    reuse = 1
+                    continue
             if not accept or step <= o.newton_stol:
                 if reuse:   # the old factorisation no longer serves: a new one here
                     reuse = 0

@@ -1,4 +1,5 @@
-"""Command line: ``pshell run | diagram | energy | sweep | plot-pc | solve | buckle | info | demo``.
+"""Command line: ``pshell run | diagram | energy | sweep | plot-pc | phase | gallery | solve |
+buckle | info | demo``.
 
 Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
@@ -150,8 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_diagram)
     p = sub.add_parser("energy", help="U / (E h^5/2 R^1/2) of collapse runs on one plot "
                                       "(no MPI needed)")
-    p.add_argument("files", nargs="+", help="collapse Datasets written by pshell run")
+    p.add_argument("files", nargs="+", help="collapse Datasets written by pshell run, or one "
+                                            "merged sweep of collapse runs (OUT/sweep.nc)")
     p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
+    p.add_argument("--sel", action="append", default=[], metavar="DIM=VALUE",
+                   help="a sweep: keep the points with this value of a sweep axis "
+                        "(repeatable); one curve per point left")
     p.set_defaults(func=cmd_energy)
     p = sub.add_parser("sweep", help="run or resume a sweep of runs (one mpiexec for all)")
     p.add_argument("spec", help="sweep TOML: base = \"run.toml\" and [axes] mapping "
@@ -176,6 +181,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sel", action="append", default=[], metavar="DIM=VALUE",
                    help="pick one value of another sweep axis (repeatable)")
     p.set_defaults(func=cmd_plot_pc)
+    for name, what, func in (("phase", "phase diagram (final phase, ridge corners N) of a "
+                                       "collapse sweep over lam and R/h", cmd_phase),
+                             ("gallery", "final shapes of a collapse sweep on the lam x R/h "
+                                         "grid", cmd_gallery)):
+        p = sub.add_parser(name, help=f"{what} (no MPI needed)")
+        p.add_argument("file", help="merged sweep of collapse runs (OUT/sweep.nc; the "
+                                    "gallery reads the point files beside it)")
+        p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
+        p.add_argument("--sel", action="append", default=[], metavar="DIM=VALUE",
+                       help="pick one value of another sweep axis (repeatable)")
+        p.set_defaults(func=func)
     p = sub.add_parser("info", help="summarise a result file")
     p.add_argument("file")
     p.set_defaults(func=cmd_info)
@@ -382,14 +398,57 @@ class _Progress:
 
 def cmd_energy(args) -> int:
     from pshell.plots.collapse import plot_energy_scaling
+    from pshell.sweeps.merge import is_sweep
 
     _check_figure(args.output)
     datasets = [_load(f) for f in args.files]
+    sweeps = [f for f, ds in zip(args.files, datasets, strict=True) if is_sweep(ds)]
+    if sweeps and len(args.files) > 1:
+        raise InputError(f"give one merged sweep alone ({sweeps[0]!r} is a sweep; "
+                         f"{len(args.files)} files given)")
+    if args.sel and not sweeps:
+        raise InputError("--sel picks points of a merged sweep; the files are single runs")
+    if sweeps:
+        from pshell.plots.phase import check_collapse_sweep
+        from pshell.sweeps.collapse import select_points
+
+        check_collapse_sweep(datasets[0], args.files[0])
+        datasets = [select_points(datasets[0], args.sel)]
     for f, ds in zip(args.files, datasets, strict=True):
-        if ds.attrs.get("control") != "collapse":
+        if not sweeps and ds.attrs.get("control") != "collapse":
             raise InputError(f"{f!r} is not a collapse run (load.control = \"collapse\")")
     if _rank() == 0:
         plot_energy_scaling(datasets, args.output)
+    _say(f"wrote {args.output}")
+    return 0
+
+
+def _collapse_grid(args):
+    """The collapse sweep of ``args.file`` on the (R/h, lam) grid (checked)."""
+    from pshell.plots.phase import check_collapse_sweep, grid
+
+    _check_figure(args.output)
+    ds = _load(args.file)
+    check_collapse_sweep(ds, args.file)
+    return grid(ds, args.sel)
+
+
+def cmd_phase(args) -> int:
+    from pshell.plots.phase import plot_phase
+
+    ds = _collapse_grid(args)
+    if _rank() == 0:
+        plot_phase(ds, args.output)
+    _say(f"wrote {args.output}")
+    return 0
+
+
+def cmd_gallery(args) -> int:
+    from pshell.plots.phase import plot_gallery
+
+    ds = _collapse_grid(args)
+    if _rank() == 0:
+        plot_gallery(ds, args.output, os.path.dirname(os.path.abspath(args.file)))
     _say(f"wrote {args.output}")
     return 0
 
@@ -534,6 +593,9 @@ def cmd_plot_pc(args) -> int:
         part = _load(path)
         if not is_sweep(part):
             raise InputError(f"{path!r} is not a merged sweep (OUT/sweep.nc of pshell sweep)")
+        if part.attrs.get("sweep_kind") == "collapse":
+            raise InputError(f"{path!r} is a sweep of collapse runs: plot-pc draws critical "
+                             f"pressures (pshell phase, gallery and energy draw collapses)")
         parts.append(part)
     try:
         ds = combine_sweeps(parts)

@@ -19,12 +19,14 @@ def _trace(problem, w0, mu0, target, **kw):
     opts = StablePathOptions(**kw)
     path = StablePath(problem, w0, mu0, target, opts)
     points, jumps = [], []
+    path.point_factorizations = []
     for item in path.run():
         if isinstance(item, JumpRecord):
             jumps.append(item)
         else:
             assert isinstance(item, PathPoint)
             points.append((item.mu, problem.gather(item.w).copy(), item.jumped))
+            path.point_factorizations.append(item.factorizations)
     return path, points, jumps
 
 
@@ -95,7 +97,7 @@ def test_no_jump_without_instability():
     st = first.state()
     second = StablePath(prob, w0, -2.0, 0.0, opts)
     second.restore(st["mu"], st["dmu"], st["step"], st["w"], st["w_prev"], st["mu_prev"],
-                   st["stats"])
+                   st["stats"], st["carry"])
     rest = [(p.mu, prob.gather(p.w).copy()) for p in second.run()]
     ref = points[5:]
     assert len(rest) == len(ref)
@@ -122,8 +124,9 @@ def test_carried_factorisation_saves_factorisations_and_changes_no_state():
     runs = [_trace(prob, w0, -2.0, 2.0, carry_max_it=n, **kw) for n in (0, 16)]
     (p0, pts0, j0), (p1, pts1, j1) = runs
     assert len(j0) == len(j1) == 1 and abs(j0[0].mu - j1[0].mu) < 1e-6
-    assert p1.stats.factorizations < 0.75 * p0.stats.factorizations, (
-        p1.stats.factorizations, p0.stats.factorizations)
+    assert p1.stats.factorizations < p0.stats.factorizations
+    # away from the fold a carried step costs one factorisation, a Newton step two
+    assert np.median(p1.point_factorizations) == 1 and np.median(p0.point_factorizations) == 2
     # the states of both runs at the parameter values they share
     before = {round(mu, 9): x for mu, x, _ in pts0}
     shared = [(x, before[round(mu, 9)]) for mu, x, _ in pts1 if round(mu, 9) in before]

@@ -142,7 +142,8 @@ def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks
     from pshell.io import atomic_path
 
     meta = {"mu": st["mu"], "dmu": st["dmu"], "step": st["step"], "mu_prev": st["mu_prev"],
-            "stats": st["stats"], "rows": rec.rows, "jumps": rec.jumps, "segment": segment,
+            "stats": st["stats"], "carry": st["carry"],
+            "rows": rec.rows, "jumps": rec.jumps, "segment": segment,
             "config_hash": cfg_hash, "n_ranks": n_ranks}
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, w=w, w_prev=np.zeros(0) if wp is None else wp,
@@ -209,7 +210,7 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
         if problem.contact is not None:
             problem.contact.set_pairs(data["pairs"])
         driver.restore(meta["mu"], meta["dmu"], meta["step"], w, wp, meta["mu_prev"],
-                       meta["stats"])
+                       meta["stats"], meta.get("carry"))
         rec.rows, rec.jumps = list(meta["rows"]), list(meta["jumps"])
         seg = int(meta["segment"])
         if rank0:

@@ -88,6 +88,56 @@ def _save(fig, plt, path: str) -> None:
         plt.close(fig)
 
 
+def _run_curves(ds) -> list[tuple]:
+    """``[(x, U, scale, label)]`` of one collapse run."""
+    check_collapse(ds)
+    if _finite_attr(ds.attrs, "pogorelov_scale") is None:
+        where = ds.encoding.get("source") or "a dataset"
+        raise InputError(f"{where} has no pogorelov_scale attribute (not a collapse run "
+                         f"of pshell run)")
+    x = np.asarray(ds["dV_over_V0"].values, dtype=np.float64)
+    U = sum(np.asarray(ds[k].values, dtype=np.float64) for k, _, _ in PARTS)
+    label = _title(ds.attrs).replace("collapse, ", "")
+    fit = energy_fit(ds.attrs)
+    if fit is not None:
+        label += f", β = {fit[0]:.3f}" + (f" ± {fit[1]:.3f}" if fit[1] is not None else "")
+    return [(x, U, float(ds.attrs["pogorelov_scale"]), label)]
+
+
+_AXIS_NAMES = {"lam": "λ", "slenderness": "R/h"}
+
+
+def _value(v) -> str:
+    return f"{v:g}" if isinstance(v, float | int | np.number) and not isinstance(v, bool) \
+        else str(v)
+
+
+def _sweep_curves(ds) -> list[tuple]:
+    """``[(x, U, scale, label)]`` of every finished point of a merged collapse sweep
+    (``energy_total`` on its grid ``dV_over_V0``); the label names the point by the
+    axes left and gives its fitted ``β``."""
+    from pshell.plots.phase import check_collapse_sweep
+
+    check_collapse_sweep(ds, ds.encoding.get("source") or "the dataset")
+    x = np.asarray(ds["dV_over_V0"].values, dtype=np.float64)
+    dims = list(ds["status"].dims)
+    U = ds["energy_total"].transpose(*dims, "dV_over_V0").values
+    curves = []
+    for idx in np.ndindex(*ds["status"].shape):
+        if ds["status"].values[idx] != 1:
+            continue
+        where = ", ".join(f"{_AXIS_NAMES.get(d, d)} = {_value(ds[d].values[i])}"
+                          for d, i in zip(dims, idx, strict=True))
+        beta, se = float(ds["beta"].values[idx]), float(ds["beta_stderr"].values[idx])
+        label = (where or "the point") + (f", β = {beta:.3f}" if np.isfinite(beta) else "")
+        if np.isfinite(beta) and np.isfinite(se):
+            label += f" ± {se:.3f}"
+        curves.append((x, U[idx], float(ds["pogorelov_scale"].values[idx]), label))
+    if not curves:
+        raise InputError("the sweep (after --sel) has no finished point to draw")
+    return curves
+
+
 def plot_energy_scaling(datasets, path: str) -> None:
     """Draw ``U / (E h^{5/2} R^{1/2})`` against ``ΔV/V0`` of several collapse runs
     on log–log axes, with Pogorelov's slope 3/4 for reference.
@@ -97,21 +147,30 @@ def plot_energy_scaling(datasets, path: str) -> None:
     datasets : sequence of xarray.Dataset
         Collapse runs carrying the attribute ``pogorelov_scale``
         (``E h^{5/2} R^{1/2}``, units of ``E R³``); the legend gives each run's
-        ``R/h``, mesh level and fitted ``β`` (when present).
+        ``R/h``, mesh level and fitted ``β`` (when present).  A merged sweep of
+        collapse runs (``OUT/sweep.nc``, :mod:`pshell.sweeps.collapse`, after
+        any selection) gives one curve per finished point: its
+        ``energy_total`` on the grid ``dV_over_V0`` over its
+        ``pogorelov_scale``, labelled with the point's remaining axis values
+        and ``β ± beta_stderr``.
     path : str
         Output image (written atomically; format from the suffix).
 
     Raises
     ------
     InputError
-        A dataset is not a collapse run or has no ``pogorelov_scale``.
+        A dataset is not a collapse run (or a collapse sweep), has no
+        ``pogorelov_scale``, or a sweep has no finished point.
     """
+    from pshell.sweeps.merge import is_sweep
+
+    curves, title = [], ""
     for ds in datasets:
-        check_collapse(ds)
-        if _finite_attr(ds.attrs, "pogorelov_scale") is None:
-            where = ds.encoding.get("source") or "a dataset"
-            raise InputError(f"{where} has no pogorelov_scale attribute (not a collapse run "
-                             f"of pshell run)")
+        curves += _sweep_curves(ds) if is_sweep(ds) else _run_curves(ds)
+        if is_sweep(ds):  # name the sweep and the values picked by a selection
+            fixed = [f"{_AXIS_NAMES.get(str(c), c)} = {_value(ds[c].values[()])}"
+                     for c in ds.coords if ds[c].ndim == 0]
+            title = ", ".join([ds.attrs.get("title", "pshell sweep"), *fixed])
 
     import matplotlib
 
@@ -120,16 +179,12 @@ def plot_energy_scaling(datasets, path: str) -> None:
 
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     anchors = []    # median of U / scale / x^(3/4) over x > 0.1 per run: places the slope
-    for n, ds in enumerate(datasets):
-        x = np.asarray(ds["dV_over_V0"].values, dtype=np.float64)
-        U = sum(np.asarray(ds[k].values, dtype=np.float64) for k, _, _ in PARTS)
+    many = len(curves) > 10
+    colours = plt.cm.viridis(np.linspace(0, 0.95, len(curves))) if many else None
+    for n, (x, U, scale, label) in enumerate(curves):
         ok = np.isfinite(x) & np.isfinite(U) & (x > 1e-6) & (U > 0)
-        scale = float(ds.attrs["pogorelov_scale"])
-        label = _title(ds.attrs).replace("collapse, ", "")
-        fit = energy_fit(ds.attrs)
-        if fit is not None:
-            label += f", β = {fit[0]:.3f}" + (f" ± {fit[1]:.3f}" if fit[1] is not None else "")
-        ax.plot(x[ok], U[ok] / scale, "-", color=f"C{n % 10}", lw=1.3, label=label)
+        ax.plot(x[ok], U[ok] / scale, "-", color=colours[n] if many else f"C{n}", lw=1.3,
+                label=label)
         deep = ok & (x > 0.1)
         if np.any(deep):
             anchors.append(float(np.median(U[deep] / scale / x[deep] ** 0.75)))
@@ -141,7 +196,10 @@ def plot_energy_scaling(datasets, path: str) -> None:
     ax.set_xlabel(LABELS["dV_over_V0"])
     ax.set_ylabel(r"$U / (E\, h^{5/2} R^{1/2})$")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7 if len(curves) <= 10 else 5, loc="lower right",
+              ncol=1 if len(curves) <= 12 else 2)
+    if title:
+        ax.set_title(title, fontsize=10)
     fig.tight_layout()
     _save(fig, plt, path)
 

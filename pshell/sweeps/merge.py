@@ -18,6 +18,10 @@ coordinate's ``config_key`` attribute) and per point:
 ``n_factorizations``  cost of the run
 ``error``           message of a failed point
 
+A sweep of collapse runs has other per-point variables
+(:mod:`pshell.sweeps.collapse`); the attribute ``sweep_kind`` says which
+(``critical_pressure`` or ``collapse``).
+
 Missing and failed points stay in the Dataset with NaN results: nothing is
 dropped.  Only rank 0 calls this.
 """
@@ -63,10 +67,13 @@ _LONG = {
 
 
 def merge_sweep(spec: SweepSpec, out: str):
-    """The merged Dataset of the point files in ``out`` (not written)."""
-    import xarray as xr
+    """The merged Dataset of the point files in ``out`` (not written); a sweep of
+    collapse runs is merged by :func:`pshell.sweeps.collapse.merge_collapse`."""
+    if spec.kind == "collapse":
+        from pshell.sweeps.collapse import merge_collapse
 
-    from pshell.io import provenance
+        return merge_collapse(spec, out)
+    import xarray as xr
 
     shape = spec.shape
     n = len(spec.points)
@@ -99,9 +106,6 @@ def merge_sweep(spec: SweepSpec, out: str):
             ints[k][p.index] = int(a.get(_ATTR.get(k, k), -1))
         kind[p.index] = str(a.get("critical_kind", "none"))
     dims = [a.name for a in spec.axes]
-    coords = {a.name: (a.name, np.array(a.values),
-                       {"config_key": a.key, "long_name": f"sweep axis {a.key}"})
-              for a in spec.axes}
 
     def var(values, key, units=None):
         attrs = {"long_name": _LONG[key]}
@@ -115,24 +119,42 @@ def merge_sweep(spec: SweepSpec, out: str):
     data["p_c_stiff"] = var(p_stiff, "p_c_stiff", "E")
     data["event_kind"] = var(kind.astype(str), "event_kind")
     data["error"] = var(error.astype(str), "error")
-    data["status"] = (dims, status.reshape(shape), {
+    data["status"] = status_var(spec, status)
+    return xr.Dataset(data, coords=axis_coords(spec), attrs=sweep_attrs(spec, status))
+
+
+def axis_coords(spec: SweepSpec) -> dict:
+    """The coordinates of the sweep axes (each with its ``config_key``)."""
+    return {a.name: (a.name, np.array(a.values),
+                     {"config_key": a.key, "long_name": f"sweep axis {a.key}"})
+            for a in spec.axes}
+
+
+def status_var(spec: SweepSpec, status: np.ndarray) -> tuple:
+    """The ``status`` variable (0 missing, 1 done, 2 failed) on the axes."""
+    return ([a.name for a in spec.axes], status.reshape(spec.shape), {
         "long_name": "state of the run", "flag_values": np.arange(3, dtype=np.int8),
         "flag_meanings": " ".join(STATUS)})
+
+
+def sweep_attrs(spec: SweepSpec, status: np.ndarray) -> dict:
+    """The global attributes of a merged sweep: what it is, its counts, provenance."""
+    from pshell.io import provenance
+
     counts = {s: int(np.sum(status == k)) for k, s in enumerate(STATUS)}
     first = dict(spec.points[0].config.table)
     template = {sec: {k: ("<axis>" if f"{sec}.{k}" in {a.key for a in spec.axes} else v)
                       for k, v in keys.items()} for sec, keys in first.items()}
-    attrs = {"Conventions": "CF-1.8", "title": f"pshell sweep {spec.name}",
-             "sweep_name": spec.name,
-             "sweep_spec": spec.path, "sweep_base": spec.base_path,
-             "sweep_spec_hash": spec.spec_hash,
-             "sweep_axes": json.dumps([a.key for a in spec.axes]),
-             "sweep_fixed": json.dumps(dict(spec.fixed)),
-             "config": json.dumps(template, default=repr),
-             "n_points": len(spec.points), "n_done": counts["done"],
-             "n_failed": counts["failed"], "n_missing": counts["missing"],
-             **{k: v for k, v in provenance().items() if k != "command_line"}}
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    return {"Conventions": "CF-1.8", "title": f"pshell sweep {spec.name}",
+            "sweep_name": spec.name, "sweep_kind": spec.kind,
+            "sweep_spec": spec.path, "sweep_base": spec.base_path,
+            "sweep_spec_hash": spec.spec_hash,
+            "sweep_axes": json.dumps([a.key for a in spec.axes]),
+            "sweep_fixed": json.dumps(dict(spec.fixed)),
+            "config": json.dumps(template, default=repr),
+            "n_points": len(spec.points), "n_done": counts["done"],
+            "n_failed": counts["failed"], "n_missing": counts["missing"],
+            **{k: v for k, v in provenance().items() if k != "command_line"}}
 
 
 def write_merged(spec: SweepSpec, out: str):
@@ -151,7 +173,8 @@ def combine_sweeps(datasets: list):
     Parameters
     ----------
     datasets : list of xarray.Dataset
-        Merged sweeps (``sweep.nc``) with the same dimensions, any coordinate values.
+        Merged sweeps (``sweep.nc``) of one kind with the same dimensions, any
+        coordinate values.
 
     Returns
     -------
@@ -166,8 +189,14 @@ def combine_sweeps(datasets: list):
     dims = [tuple(d.status.dims) for d in datasets]
     if len(set(dims)) != 1:
         raise ValueError(f"sweeps over different axes cannot be combined: {dims}")
-    fill = {"status": 0, "event_kind": "", "error": ""}
-    fill.update({k: -1 for k in _INT})
+    kinds = sorted({d.attrs.get("sweep_kind", "critical_pressure") for d in datasets})
+    if len(kinds) > 1:
+        raise ValueError(f"sweeps of different kinds cannot be combined: {', '.join(kinds)}")
+    first = datasets[0]
+    ints = [k for k in first.data_vars if first[k].dtype.kind in "iu"]
+    fill = {k: -1 for k in ints}
+    fill.update({k: "" for k in first.data_vars if first[k].dtype.kind in "OUS"})
+    fill["status"] = 0
     aligned = xr.align(*datasets, join="outer", fill_value=fill)
     ds = aligned[0].copy()
     for rank in (1, 2):  # done first, then failed
@@ -175,8 +204,8 @@ def combine_sweeps(datasets: list):
             take = (other.status == rank) & (ds.status != 1) & (ds.status != rank)
             for name in ds.data_vars:
                 ds[name] = xr.where(take, other[name], ds[name], keep_attrs=True)
-    for k in ("status", *_INT):
-        ds[k] = ds[k].astype(datasets[0][k].dtype)
+    for k in ints:
+        ds[k] = ds[k].astype(first[k].dtype)
     counts = {s: int((ds.status == k).sum()) for k, s in enumerate(STATUS)}
     names = " + ".join(d.attrs.get("sweep_name", "?") for d in datasets)
     ds.attrs.update({"n_points": int(ds.status.size), "n_done": counts["done"],
@@ -189,8 +218,18 @@ def is_sweep(ds) -> bool:
     return "status" in ds and "sweep_axes" in ds.attrs
 
 
+def is_collapse_sweep(ds) -> bool:
+    """A merged sweep of collapse runs (``sweep_kind = "collapse"``)."""
+    return is_sweep(ds) and ds.attrs.get("sweep_kind") == "collapse"
+
+
 def format_sweep(ds) -> str:
-    """Human summary of a merged sweep: counts, cost, and p_c over the seeds."""
+    """Human summary of a merged sweep: counts, cost, and p_c over the seeds (a
+    collapse sweep: :func:`pshell.sweeps.collapse.format_collapse_sweep`)."""
+    if is_collapse_sweep(ds):
+        from pshell.sweeps.collapse import format_collapse_sweep
+
+        return format_collapse_sweep(ds)
     a = ds.attrs
     dims = list(ds["status"].dims)
     lines = [f"sweep {a.get('sweep_name', '?')}: "

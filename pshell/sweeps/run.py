@@ -18,6 +18,17 @@ With ``resume``, points whose file holds ``done`` for the same config hash
 are skipped, everything else runs again; the final merged Dataset is the
 same as that of an uninterrupted sweep (apart from wall times).
 
+A collapse point (``load.control = "collapse"``) runs
+:func:`pshell.jobs.collapse.run_collapse`, which writes a checkpoint
+``OUT/points/<slug>.ckpt.npz`` every ``collapse.checkpoint_interval`` seconds;
+a killed sweep resumed with ``resume`` continues a half-done point from it
+(when it was written for the same config on the same number of ranks; else the
+point starts again).  The point file holds the collapse Dataset and its final
+shape (:func:`add_final_shape`), no VTU files; the checkpoint is deleted once
+the point is written.  A collapse that stops before its target (a located loss
+of stability it cannot leave, ``max_steps``) is recorded as failed, with its
+Dataset, and its checkpoint is kept.
+
 Limitation: a point that fails on only some ranks of its group while the
 others wait in a collective call cannot be recovered from inside MPI; the
 sweep then hangs or aborts and ``--resume`` starts again after it.
@@ -108,11 +119,13 @@ def _prepare(spec: SweepSpec, out: str, resume: bool, part: tuple[int, int]):
     mine = [p for p in spec.points if p.index % part[1] == part[0]]
     status = {p.slug: point_status(out, p) for p in mine}
     if not resume:
-        present = [p for p in mine if os.path.exists(point_path(out, p))]
+        present = [p for p in mine if os.path.exists(point_path(out, p))
+                   or (p.config.control == "collapse"
+                       and os.path.exists(_checkpoint(point_path(out, p))))]
         if present:
             return None, (f"output folder {out!r} already holds {len(present)} of this "
-                          f"sweep's point file(s); add --resume to finish that sweep, or "
-                          f"choose another --out")
+                          f"sweep's point file(s) or checkpoint(s); add --resume to finish "
+                          f"that sweep, or choose another --out")
     todo = [p for p in mine if status[p.slug] != "done"]
     os.makedirs(os.path.join(out, POINTS), exist_ok=True)
     os.makedirs(os.path.join(out, RUNNING), exist_ok=True)
@@ -158,39 +171,159 @@ def _run_point(point: SweepPoint, spec: SweepSpec, out: str, group, step_callbac
         except OSError:
             log.debug("no running mark for %s", point.slug, exc_info=True)
     t0 = time.perf_counter()
+    path = point_path(out, point)
+    collapse = point.config.control == "collapse"
     error, ds, shapes = None, None, None
     try:
-        ds, shapes = run_continuation(point.config, PETSc.Comm(group), progress=step_callback)
+        if collapse:
+            ds, error = _run_collapse(point, path, group, step_callback)
+            shapes = []  # the final shape is in the Dataset; no VTU files
+        else:
+            ds, shapes = run_continuation(point.config, PETSc.Comm(group),
+                                          progress=step_callback)
     except Exception as exc:  # a failed point is recorded; the sweep goes on
         log.debug("point %s failed", point.slug, exc_info=True)
         error = f"{type(exc).__name__}: {exc}".splitlines()[0]
     errors = [e for e in group.allgather(error) if e]
     status = "failed" if errors else "done"
     if group.rank == 0:  # no collective call follows: a failure here must not escape
-        path = point_path(out, point)
         if not errors:
             try:
                 ds.attrs.update(_point_attrs(point, spec, "done"))
                 write_run(ds, path, shapes)
+                if collapse:
+                    _remove(_checkpoint(path))  # the point is complete: no resume needed
             except Exception as exc:
                 errors = [f"writing the result failed: {type(exc).__name__}: {exc}"]
-                status = "failed"
+                status, ds = "failed", None
         if errors:
             log.warning("point %s failed: %s", point.slug, errors[0])
             try:
                 from pshell.io import atomic_path
 
+                if ds is None:
+                    ds = _failure(point, spec, errors[0], time.perf_counter() - t0, group.size)
+                else:  # a collapse that stopped before its target: keep what it did
+                    ds.attrs.update({**_point_attrs(point, spec, "failed"), "error": errors[0]})
                 with atomic_path(path) as tmp:
-                    _failure(point, spec, errors[0], time.perf_counter() - t0,
-                             group.size).to_netcdf(tmp, engine="netcdf4")
+                    ds.to_netcdf(tmp, engine="netcdf4")
             except Exception:
                 log.warning("point %s: its failure could not be recorded", point.slug,
                             exc_info=True)
-        try:
-            os.unlink(mark)
-        except OSError:
-            pass  # no mark was made, or it is gone: only the progress count used it
+        _remove(mark)  # only the progress count used it
     return status
+
+
+def _remove(path: str) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass  # not there (never made, or gone)
+
+
+def _checkpoint(path: str) -> str:
+    from pshell.jobs.collapse import checkpoint_path
+
+    return checkpoint_path(path)
+
+
+def _usable_checkpoint(point: SweepPoint, path: str, n_ranks: int) -> bool:
+    """Group rank 0: whether the point's checkpoint exists and can be resumed (same
+    config, same number of ranks); one that cannot is removed, and the point starts
+    from the beginning."""
+    from pshell.jobs.collapse import config_hash
+
+    ckpt = _checkpoint(path)
+    if not os.path.exists(ckpt):
+        return False
+    why = None
+    try:
+        with np.load(ckpt) as z:
+            meta = json.loads(str(z["meta"]))
+        if meta.get("config_hash") != config_hash(point.config):
+            why = "it belongs to another configuration"
+        elif meta.get("n_ranks") != n_ranks:
+            why = f"it was written on {meta.get('n_ranks')} rank(s), the point runs on {n_ranks}"
+    except Exception as exc:  # rank 0 alone: must not escape before the group's bcast
+        why = f"it cannot be read ({type(exc).__name__}: {exc})"
+    if why is None:
+        return True
+    log.warning("point %s: checkpoint %s not resumed (%s); starting again", point.slug,
+                ckpt, why)
+    _remove(ckpt)
+    return False
+
+
+def _run_collapse(point: SweepPoint, path: str, group, step_callback):
+    """Run a collapse point on ``group`` (collective), resuming from its checkpoint.
+
+    Returns
+    -------
+    ds : xarray.Dataset or None
+        On group rank 0 the collapse Dataset with the final shape added
+        (``final_points``, ``final_radial_displacement``, ``triangles``); else None.
+    error : str or None
+        Why the point is not done (the run stopped before its target), else None.
+    """
+    from petsc4py import PETSc
+
+    from pshell.jobs.collapse import run_collapse
+
+    resume = group.bcast(_usable_checkpoint(point, path, group.size) if group.rank == 0
+                         else None, root=0)
+    ds, shapes = run_collapse(point.config, PETSc.Comm(group), out=path, resume=resume,
+                              progress=lambda _row, _jumps: step_callback(point, None))
+    if group.rank != 0:
+        return None, None
+    if not ds.attrs.get("finished"):
+        x = float(ds.dV_over_V0.values[-1]) if ds.sizes.get("step") else float("nan")
+        return ds, (f"collapse stopped at dV/V0 = {x:.4f} before the target "
+                    f"{point.config.collapse.target:g}: {ds.attrs.get('stop_message', '?')}")
+    add_final_shape(ds, shapes)
+    return ds, None
+
+
+def add_final_shape(ds, shapes) -> None:
+    """Store the last saved shape of a collapse run compactly in its Dataset.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The collapse Dataset (changed in place): gains ``final_points`` (dims
+        ``vertex``, ``xyz``; limit-surface positions, units of R, float32),
+        ``final_radial_displacement`` (``vertex``; units of R, float32),
+        ``triangles`` (``face``, ``corner``; int32 vertex indices), all
+        compressed in the file, and the attributes ``final_shape_dV_over_V0``
+        and ``final_dimple_direction`` (unit vector: the mean reference
+        position of the points displaced inward by more than half the most,
+        where the deepest indentation came from; absent without inward
+        displacement).
+    shapes : list of (str, dict)
+        As :func:`pshell.jobs.collapse.run_collapse` returns them: labels
+        ``"dV0.90"`` and dicts with ``points``, ``triangles`` and
+        ``point_data["radial_displacement"]``; the one of the largest ΔV/V0 is
+        stored.
+    """
+    if not shapes:
+        raise ValueError("the collapse run saved no shape")
+    label, shape = max(shapes, key=lambda item: float(item[0].removeprefix("dV")))
+    ds["final_points"] = (("vertex", "xyz"), np.asarray(shape["points"], dtype=np.float32),
+                          {"long_name": "limit-surface positions of the last state",
+                           "units": "R"})
+    ds["final_radial_displacement"] = (
+        "vertex", np.asarray(shape["point_data"]["radial_displacement"], dtype=np.float32),
+        {"long_name": "radial displacement of the last state (outward > 0)", "units": "R"})
+    ds["triangles"] = (("face", "corner"), np.asarray(shape["triangles"], dtype=np.int32),
+                       {"long_name": "vertex indices of the triangles"})
+    ds.attrs["final_shape_dV_over_V0"] = float(label.removeprefix("dV"))
+    ref = shape["point_data"].get("reference")
+    rad = np.asarray(shape["point_data"]["radial_displacement"], dtype=np.float64)
+    if ref is not None and rad.size and rad.min() < 0:
+        d = np.asarray(ref, dtype=np.float64)[rad <= 0.5 * rad.min()].mean(axis=0)
+        if np.linalg.norm(d) > 0:
+            ds.attrs["final_dimple_direction"] = d / np.linalg.norm(d)
+    for name in ("final_points", "final_radial_displacement", "triangles"):
+        ds[name].encoding.update(zlib=True, complevel=4)
 
 
 def run_sweep(spec: SweepSpec, comm, out: str, ranks_per_run: int = 1, resume: bool = False,

@@ -26,6 +26,10 @@ fastest).  Each point is identified on disk by its axis values (its *slug*,
 e.g. ``lam0.5_slenderness30_seed1``) and by a hash of its complete config
 table, so a result computed for another base config is never mistaken for
 the current one.
+
+A sweep is of one kind: collapse runs (``load.control = "collapse"``,
+merged by :mod:`pshell.sweeps.collapse`) or continuation runs to their first
+events (the critical-pressure sweeps of :mod:`pshell.sweeps.merge`).
 """
 
 from __future__ import annotations
@@ -78,6 +82,14 @@ class SweepSpec:
     @property
     def shape(self) -> tuple[int, ...]:
         return tuple(len(a.values) for a in self.axes)
+
+    @property
+    def kind(self) -> str:
+        """``"collapse"`` when the points are collapse runs (``load.control =
+        "collapse"``), else ``"critical_pressure"`` (continuation to the first
+        events); :func:`load_sweep` refuses a sweep that mixes them."""
+        return "collapse" if self.points[0].config.control == "collapse" else \
+            "critical_pressure"
 
     @property
     def spec_hash(self) -> str:
@@ -220,6 +232,10 @@ def load_sweep(path: str) -> SweepSpec:
         slug = "_".join(f"{a.name}{_slug_part(v)}" for a, v in zip(axes, values, strict=True))
         points.append(SweepPoint(index=index, values=tuple(values), slug=slug, config=cfg,
                                  config_hash=_hash(cfg.table)))
+    collapse = {p.config.control == "collapse" for p in points}
+    if len(collapse) > 1:
+        raise InputError(f"{where}: the points mix collapse runs (load.control = "
+                         f"\"collapse\") with continuation runs; a sweep is of one kind")
     name = os.path.splitext(os.path.basename(path))[0]
     return SweepSpec(path=os.path.abspath(path), name=name, base_path=base_path,
                      axes=tuple(axes), fixed=tuple((f"{s}.{k}", v) for s, k, v in fixed),
