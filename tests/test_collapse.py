@@ -120,3 +120,30 @@ def test_bad_collapse_keys_are_refused(key, value, msg):
     with pytest.raises(InputError, match=msg.replace("(", r"\(").replace(")", r"\)")
                        .replace("]", r"\]").replace("[", r"\[")):
         build_config(table)
+
+
+@pytest.mark.mpi
+def test_checkpoint_state_is_in_the_original_vertex_order():
+    """A mesh is not distributed the same way twice (the owned vertex counts differ
+    from run to run), so checkpoints keep states in the original vertex order:
+    gather_natural agrees with the test helpers' natural order on any ranks, and
+    scatter_natural inverts it."""
+    from helpers import get_natural, make_model, set_natural
+
+    from pshell.problems.collapse import CollapseProblem
+
+    model = make_model(PETSc.COMM_WORLD, level=2, slenderness=30.0)
+    prob = CollapseProblem(model)
+    n = model.local.n_vertices_global
+    rng = np.random.default_rng(3)
+    u = rng.standard_normal((n, 3))
+    extra = rng.standard_normal(prob.n_extra)
+    w = prob.create_vec()
+    set_natural(prob, w, u, extra)
+    arr = prob.gather_natural(w)
+    arr = PETSc.COMM_WORLD.tompi4py().bcast(arr, root=0)
+    assert np.array_equal(arr[:3 * n].reshape(n, 3), u) and np.array_equal(arr[3 * n:], extra)
+    u2, _ = get_natural(prob, w)
+    assert np.array_equal(u2, u)
+    w2 = prob.scatter_natural(arr if PETSc.COMM_WORLD.rank == 0 else None)
+    assert np.array_equal(w2.getArray(), w.getArray())

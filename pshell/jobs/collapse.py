@@ -13,7 +13,9 @@ check over all limit points far apart on the shell), and the morphology
 convex hull over more than the area ``pi R h`` of a buckling dimple).
 
 Checkpoints (``OUT.ckpt.npz`` beside the output, rank 0, atomic) hold the
-driver's state, the contact candidates and every record, and are written at
+driver's state (in the original vertex order: a mesh is not distributed the same
+way twice) and every record (the contact candidates are searched again at the
+restored state), and are written at
 step boundaries every ``checkpoint_interval`` seconds; ``--resume`` continues
 from one on the same number of ranks and gives the same records as an
 uninterrupted run.
@@ -50,6 +52,11 @@ JUMP_VARS = ("jump_dV_over_V0", "jump_dV_over_V0_last_stable", "jump_pressure_be
              "jump_pressure_after_over_pci", "jump_energy_before", "jump_energy_after",
              "jump_n_indentations_before", "jump_n_indentations_after", "jump_index_before",
              "jump_factorizations", "jump_step")
+
+
+#: checkpoints keep states in the original vertex order (the distribution of a mesh
+#: differs from run to run) and no contact candidates (rebuilt at the restored state)
+CHECKPOINT_LAYOUT = "natural"
 
 
 def checkpoint_path(out: str) -> str:
@@ -118,25 +125,10 @@ class _Recorder:
         return row
 
 
-def _gather(v: PETSc.Vec) -> np.ndarray | None:
-    parts = v.getComm().tompi4py().gather(v.getArray(readonly=True).copy(), root=0)
-    return None if parts is None else np.concatenate(parts)
-
-
-def _scatter(arr: np.ndarray | None, like: PETSc.Vec) -> PETSc.Vec:
-    mpi = like.getComm().tompi4py()
-    arr = mpi.bcast(arr, root=0)
-    lo, hi = like.getOwnershipRange()
-    v = like.duplicate()
-    v.getArray()[:] = arr[lo:hi]
-    return v
-
-
 def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks, shapes_at):
     st = path_driver.state()
-    w = _gather(st["w"])
-    wp = _gather(st["w_prev"]) if st["w_prev"] is not None else None
-    pairs = problem.contact.all_pairs() if problem.contact is not None else np.zeros((0, 2))
+    w = problem.gather_natural(st["w"])
+    wp = problem.gather_natural(st["w_prev"]) if st["w_prev"] is not None else None
     if rec.X is None:
         return
     from pshell.io import atomic_path
@@ -144,10 +136,10 @@ def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks
     meta = {"mu": st["mu"], "dmu": st["dmu"], "step": st["step"], "mu_prev": st["mu_prev"],
             "stats": st["stats"], "carry": st["carry"],
             "rows": rec.rows, "jumps": rec.jumps, "segment": segment,
-            "config_hash": cfg_hash, "n_ranks": n_ranks}
+            "config_hash": cfg_hash, "n_ranks": n_ranks, "layout": CHECKPOINT_LAYOUT}
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, w=w, w_prev=np.zeros(0) if wp is None else wp,
-                 has_prev=np.array(wp is not None), pairs=pairs,
+                 has_prev=np.array(wp is not None),
                  meta=np.array(json.dumps(meta, default=float)),
                  **{f"shape_{k}": v for k, v in shapes_at.items()})
 
@@ -166,6 +158,10 @@ def _load_checkpoint(path, cfg_hash, n_ranks, comm):
     if isinstance(data, str):
         raise InputError(data)
     meta = data["meta"]
+    if meta.get("layout") != CHECKPOINT_LAYOUT:
+        raise InputError(f"checkpoint {path!r} keeps its state in the partition order of the "
+                         f"run that wrote it (older pshell), "
+                         f"which another run cannot reproduce; start the run again")
     if meta["config_hash"] != cfg_hash:
         raise InputError(f"checkpoint {path!r} belongs to another configuration")
     if meta["n_ranks"] != n_ranks:
@@ -205,10 +201,9 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
     if resume and comm.tompi4py().bcast(os.path.exists(ckpt) if rank0 else None, root=0):
         data = _load_checkpoint(ckpt, chash, n_ranks, comm)
         meta = data["meta"]
-        w = _scatter(data["w"] if rank0 else None, w0)
-        wp = _scatter(data["w_prev"] if rank0 else None, w0) if bool(data["has_prev"]) else None
-        if problem.contact is not None:
-            problem.contact.set_pairs(data["pairs"])
+        w = problem.scatter_natural(data["w"] if rank0 else None)
+        wp = (problem.scatter_natural(data["w_prev"] if rank0 else None)
+              if bool(data["has_prev"]) else None)
         driver.restore(meta["mu"], meta["dmu"], meta["step"], w, wp, meta["mu_prev"],
                        meta["stats"], meta.get("carry"))
         rec.rows, rec.jumps = list(meta["rows"]), list(meta["jumps"])

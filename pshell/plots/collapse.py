@@ -100,7 +100,7 @@ def _run_curves(ds) -> list[tuple]:
     label = _title(ds.attrs).replace("collapse, ", "")
     fit = energy_fit(ds.attrs)
     if fit is not None:
-        label += f", β = {fit[0]:.3f}" + (f" ± {fit[1]:.3f}" if fit[1] is not None else "")
+        label += f", β = {fit[0]:.3f}" + (f" ± {fit[1]:.1g}" if fit[1] is not None else "")
     return [(x, U, float(ds.attrs["pogorelov_scale"]), label)]
 
 

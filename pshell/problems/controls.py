@@ -55,6 +55,51 @@ class _ShellProblem:
     def create_matrix(self) -> PETSc.Mat:
         return self.asm.create_matrix()
 
+    # partition-independent state -----------------------------------------
+    def _natural_index(self) -> np.ndarray:
+        """Original (serial) vertex numbers of this rank's owned displacement block,
+        in the block's order (owned vertices sorted by PETSc global number)."""
+        loc = self.model.local
+        own = loc.owned_vertices
+        return loc.vertex_gid[own][np.argsort(loc.vertex_global[own])]
+
+    def gather_natural(self, w: PETSc.Vec) -> np.ndarray | None:
+        """``w`` in the original vertex order on rank 0 (None elsewhere):
+        ``3 n_vertices`` displacement entries, then the border entries.  The
+        distribution of a mesh is not reproducible from run to run, so a state
+        kept across runs (a checkpoint) is kept in this order."""
+        mpi = w.getComm().tompi4py()
+        arr = w.getArray(readonly=True)
+        sl = self.asm.owned_displacement_slice()
+        extra = arr[sl.stop:].copy() if self.asm.is_last else None
+        parts = mpi.gather((self._natural_index(), arr[sl].reshape(-1, 3).copy(), extra), root=0)
+        if parts is None:
+            return None
+        n = self.model.local.n_vertices_global
+        u = np.empty((n, 3))
+        border = np.zeros(0)
+        for gid, vals, ex in parts:
+            u[gid] = vals
+            if ex is not None:
+                border = ex
+        return np.concatenate([u.reshape(-1), border])
+
+    def scatter_natural(self, arr: np.ndarray | None) -> PETSc.Vec:
+        """A new state vector from :meth:`gather_natural`'s array (given on rank 0)."""
+        w = self.create_vec()
+        mpi = w.getComm().tompi4py()
+        arr = mpi.bcast(arr, root=0)
+        n = self.model.local.n_vertices_global
+        if arr.size != 3 * n + self.n_extra:
+            raise ValueError(f"a state of {arr.size} entries does not fit {3 * n} displacement "
+                             f"and {self.n_extra} border entries")
+        out = w.getArray()
+        sl = self.asm.owned_displacement_slice()
+        out[sl] = arr[:3 * n].reshape(n, 3)[self._natural_index()].reshape(-1)
+        if self.asm.is_last:
+            out[sl.stop:] = arr[3 * n:]
+        return w
+
     @property
     def p_ref(self) -> float:
         """Reference pressure: the classical buckling pressure p_ci."""
