@@ -129,7 +129,6 @@ def test_checkpoint_state_is_in_the_original_vertex_order():
     gather_natural agrees with the test helpers' natural order on any ranks, and
     scatter_natural inverts it."""
     from helpers import get_natural, make_model, set_natural
-
     from pshell.problems.collapse import CollapseProblem
 
     model = make_model(PETSc.COMM_WORLD, level=2, slenderness=30.0)
