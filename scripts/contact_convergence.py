@@ -26,66 +26,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import replace
 
 import numpy as np
 import petsc4py
-
-
-def _newton(problem, w, mu, fact_prefix, tol=1e-9, max_it=40):
-    from stability.inertia import Factorization
-
-    F = problem.create_vec()
-    dw = problem.create_vec()
-    J = fact = None
-    version = None
-    nrm = math.inf
-    for it in range(1, max_it + 1):
-        problem.refresh(w)
-        if J is None or problem.pattern_version != version:
-            for obj in (fact, J):
-                if obj is not None:
-                    obj.destroy()
-            J, fact, version = problem.create_matrix(), None, problem.pattern_version
-        problem.residual(w, mu, F)
-        problem.jacobian(w, mu, J)
-        if fact is None:
-            fact = Factorization(J, fact_prefix)
-        else:
-            fact.refactor(J)
-        fact.solve(F, dw)
-        w.axpy(-1.0, dw)
-        nrm = math.sqrt(max(problem.inner(dw, dw), 0.0))
-        if nrm < tol:
-            problem.jacobian(w, mu, J)
-            fact.refactor(J)
-            index = fact.inertia().index(problem.n_constraints)
-            fact.destroy()
-            J.destroy()
-            return it, index
-        if not math.isfinite(nrm):
-            break
-    raise RuntimeError(f"Newton did not converge in {max_it} iterations (last |dw| = {nrm:.3g})")
-
-
-def _recover_state(model, problem, disp_nat: np.ndarray):
-    """Control-point displacements whose limit displacements are ``disp_nat``
-    (original vertex order), as a state vector with zero pressure and
-    multipliers (serial: the limit rows are then square)."""
-    import scipy.sparse.linalg as spla
-
-    loc = model.local
-    own = loc.owned_vertices
-    L = model.limit_rows.tocsc()
-    if L.shape[0] != L.shape[1]:
-        raise SystemExit("run this script on one rank (it inverts the limit map serially)")
-    u_local = spla.splu(L).solve(disp_nat[loc.vertex_gid[own]])
-    u_nat = np.empty_like(disp_nat)
-    u_nat[loc.vertex_gid[own]] = u_local
-    return problem.scatter_natural(np.concatenate([u_nat.reshape(-1),
-                                                   np.zeros(problem.n_extra)]))
 
 
 def main() -> None:
@@ -122,8 +67,8 @@ def main() -> None:
     def solve(kappa, w):
         problem = CollapseProblem(model, replace(cfg.collapse.contact, stiffness=kappa))
         if w is None:
-            w = _recover_state(model, problem, disp)
-        its, index = _newton(problem, w, mu, "cc_")
+            w = problem.state_from_limit(disp)
+        its, index = problem.solve_at(w, mu)
         obs = problem.observe(w, mu)
         rec = _Recorder(model, problem, cfg)
         x = rec.shape(w)

@@ -146,3 +146,49 @@ def test_checkpoint_state_is_in_the_original_vertex_order():
     assert np.array_equal(u2, u)
     w2 = prob.scatter_natural(arr if PETSc.COMM_WORLD.rank == 0 else None)
     assert np.array_equal(w2.getArray(), w.getArray())
+
+
+def test_results_converge_as_the_contact_stiffness_grows(tmp_path):
+    """A level-2 collapse into contact (from dV/V0 ~ 0.30) to 0.45, then the end state
+    solved again at the same volume with the stiffness kappa doubled four times: the
+    state of the run is recovered from its saved limit surface (the pressure to 1e-6,
+    in at most 3 Newton iterations), every state stays stable, the elastic energy,
+    the pressure and the smallest gap change monotonically, the pressure and gap by
+    less and less.  (At level 2 the range delta is 6.9 h; the level-4 study of the
+    README shows the same at R/h = 50.)"""
+    from dataclasses import replace
+
+    from pshell.problems.collapse import CollapseProblem
+    from pshell.shell.model import build_model
+
+    table = {k: dict(v) for k, v in SMALL.items()}
+    table["collapse"] = {"target": 0.45, "save_at": [0.45]}
+    cfg = build_config(table)
+    comm = PETSc.COMM_SELF
+    ds, shapes = run_collapse(cfg, comm, str(tmp_path / "c.nc"))
+    assert ds.attrs["contact_onset_dV_over_V0"] < 0.4
+    disp = shapes[-1][1]["point_data"]["displacement"]
+    model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, comm)
+    mu = model.reference_volume * (1.0 - 0.45)
+    rows, w = [], None
+    for kappa in (1000.0, 2000.0, 4000.0, 8000.0, 16000.0):
+        prob = CollapseProblem(model, replace(cfg.collapse.contact, stiffness=kappa))
+        w = prob.state_from_limit(disp) if w is None else w
+        its, index = prob.solve_at(w, mu)
+        obs = prob.observe(w, mu)
+        assert index == 0
+        if kappa == 1000.0:
+            assert its <= 3
+            assert abs(obs["pressure"] / float(ds.pressure[-1]) - 1.0) < 1e-6
+        rows.append((obs["energy_membrane"] + obs["energy_bending"], obs["pressure"],
+                     obs["min_gap_over_h"]))
+    rows = np.array(rows)
+    diffs = [np.diff(rows[:, k]) for k in range(3)]
+    for d in diffs:
+        assert (np.sign(d) == np.sign(d[0])).all(), diffs
+    # pressure and gap: the last doublings change them less and less (measured at
+    # level 2: pressure 1.17, 1.15, 1.00, 0.80 e-6 E; gap 0.067, 0.069, 0.063, 0.054 h);
+    # the elastic energy moves by < 1e-4 of itself per doubling (measured 5e-5 to 7e-5)
+    for d in diffs[1:]:
+        assert abs(d[-1]) < abs(d[-2]) < abs(d[-3]), diffs
+    assert (np.abs(diffs[0]) < 1e-4 * rows[0, 0]).all(), diffs

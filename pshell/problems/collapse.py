@@ -63,6 +63,68 @@ class CollapseProblem(VolumeControl):
         ec = 0.0 if self.contact is None else self.contact.state(u_local).energy
         return float(um + ub + ec)
 
+    def solve_at(self, w: PETSc.Vec, mu: float, tol: float = 1e-9,
+                 max_it: int = 40, prefix: str = "resolve_") -> tuple[int, int]:
+        """Newton at fixed volume ``mu`` from ``w`` (in place), the contact
+        candidates renewed every iteration; returns (iterations, stability index
+        of the converged state).  Convergence: weighted norm of the correction
+        below ``tol``; raises RuntimeError when it is not reached."""
+        import math
+
+        from stability.inertia import Factorization
+
+        F, dw = self.create_vec(), self.create_vec()
+        J = fact = None
+        version = None
+        nrm = math.inf
+        try:
+            for it in range(1, max_it + 1):
+                self.refresh(w)
+                if J is None or self.pattern_version != version:
+                    for obj in (fact, J):
+                        if obj is not None:
+                            obj.destroy()
+                    J, fact, version = self.create_matrix(), None, self.pattern_version
+                self.residual(w, mu, F)
+                self.jacobian(w, mu, J)
+                if fact is None:
+                    fact = Factorization(J, prefix)
+                else:
+                    fact.refactor(J)
+                fact.solve(F, dw)
+                w.axpy(-1.0, dw)
+                nrm = math.sqrt(max(self.inner(dw, dw), 0.0))
+                if nrm < tol:
+                    self.jacobian(w, mu, J)
+                    fact.refactor(J)
+                    return it, fact.inertia().index(self.n_constraints)
+                if not math.isfinite(nrm):
+                    break
+        finally:
+            for obj in (fact, J, F, dw):
+                if obj is not None:
+                    obj.destroy()
+        raise RuntimeError(f"Newton did not converge in {max_it} iterations "
+                           f"(last correction {nrm:.3g})")
+
+    def state_from_limit(self, disp: np.ndarray) -> PETSc.Vec:
+        """The state whose limit-surface displacements are ``disp`` (original vertex
+        order, ``(n_vertices, 3)``, e.g. a saved shape), with zero pressure and
+        multipliers: control-point displacements from the sparse limit (Loop)
+        evaluation ``L u = disp``.  Serial only (``L`` is then square)."""
+        import scipy.sparse.linalg as spla
+
+        loc = self.model.local
+        own = loc.owned_vertices
+        L = self.model.limit_rows.tocsc()
+        if L.shape[0] != L.shape[1] or L.shape[0] != loc.n_vertices_global:
+            raise ValueError("state_from_limit works on one rank (the limit map is inverted "
+                             "serially)")
+        u_nat = np.empty_like(disp)
+        u_nat[loc.vertex_gid[own]] = spla.splu(L).solve(disp[loc.vertex_gid[own]])
+        return self.scatter_natural(np.concatenate([u_nat.reshape(-1),
+                                                    np.zeros(self.n_extra)]))
+
     def observe(self, w: PETSc.Vec, mu: float) -> dict[str, float]:
         out = super().observe(w, mu)
         h = self.model.shell.thickness
