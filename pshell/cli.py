@@ -147,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
                                             "max_deflection_over_h for pressure control)")
     p.add_argument("-y", default="pressure_over_pci",
                    help="per-step variable on the y axis (default pressure_over_pci)")
+    p.add_argument("--branch", action="append", default=[], metavar="RUN.nc",
+                   help="collapse runs: also draw this equilibrium branch (a volume-control "
+                        "pshell run of the same shell; repeatable)")
     p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
     p.set_defaults(func=cmd_diagram)
     p = sub.add_parser("energy", help="U / (E h^5/2 R^1/2) of collapse runs on one plot "
@@ -462,10 +465,17 @@ def cmd_diagram(args) -> int:
         from pshell.plots.collapse import check_collapse, plot_collapse
 
         check_collapse(ds)
+        branches = [_load(f) for f in args.branch]
+        for f, br in zip(args.branch, branches, strict=True):
+            if br.attrs.get("control") != "volume" or "n_negative" not in br:
+                raise InputError(f"{f!r} is not a volume-control run of pshell run "
+                                 f"(--branch wants an equilibrium branch in dV/V0)")
         if _rank() == 0:
-            plot_collapse(ds, args.output)
+            plot_collapse(ds, args.output, branches=branches)
         _say(f"wrote {args.output}")
         return 0
+    if args.branch:
+        raise InputError("--branch goes with a collapse run (load.control = \"collapse\")")
     if "n_negative" not in ds or "step" not in ds.dims:
         raise InputError(f"{args.file!r} is not a run Dataset (written by pshell run)")
     args.x = args.x or default_x(ds)

@@ -148,3 +148,13 @@ def test_energy_scaling_refuses_runs_without_scale(tmp_path):
     with pytest.raises(InputError, match="is not a collapse run"):
         plot_energy_scaling([collapse_dataset(contact=False)], str(tmp_path / "energy.png"))
     assert os.listdir(tmp_path) == []
+
+
+def test_plot_collapse_with_an_equilibrium_branch(tmp_path):
+    x = np.linspace(0.0, 0.05, 40)
+    branch = xr.Dataset({"dV_over_V0": ("step", x),
+                         "pressure_over_pci": ("step", 1.0 - (x - 0.025) ** 2 * 400),
+                         "n_negative": ("step", (x > 0.025).astype(int))},
+                        attrs={"control": "volume"})
+    plot_collapse(collapse_dataset(), str(tmp_path / "b.png"), branches=[branch])
+    assert_only_png(tmp_path, "b.png")

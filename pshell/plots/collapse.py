@@ -204,8 +204,13 @@ def plot_energy_scaling(datasets, path: str) -> None:
     _save(fig, plt, path)
 
 
-def plot_collapse(ds, path: str, title: str | None = None) -> None:
+def plot_collapse(ds, path: str, title: str | None = None, branches=()) -> None:
     """Draw the pressure and energy of a collapse run into ``path`` (atomically).
+
+    ``branches`` are equilibrium branches of the same shell traced by arc length
+    under volume control (Datasets of ``pshell run`` with ``dV_over_V0``,
+    ``pressure_over_pci`` and ``n_negative`` per step), drawn under the physical
+    path on the pressure panel: stable parts solid, unstable parts dashed.
 
     Parameters
     ----------
@@ -248,13 +253,21 @@ def plot_collapse(ds, path: str, title: str | None = None) -> None:
 
     fig, (axp, axe) = plt.subplots(1, 2, figsize=(11.0, 4.6))
 
-    axp.plot(x, p, "-o", color="C0", lw=1.2, ms=2.5)
+    for n, br in enumerate(branches):
+        bx = np.asarray(br["dV_over_V0"].values, dtype=np.float64)
+        bp = np.asarray(br["pressure_over_pci"].values, dtype=np.float64)
+        unstable = np.asarray(br["n_negative"].values) > 0
+        label = "equilibrium branch (arc length)" if n == 0 else None
+        axp.plot(bx, np.where(unstable, np.nan, bp), "-", color="0.55", lw=1.0, label=label)
+        axp.plot(bx, np.where(unstable, bp, np.nan), "--", color="0.55", lw=1.0,
+                 label="unstable part" if n == 0 else None)
+    axp.plot(x, p, "-o", color="C0", lw=1.2, ms=2.5, label="physical path" if branches else None)
     for k, xj in enumerate(jumps):
         axp.axvline(xj, ls=":", color="C3", lw=1.0, label="jump" if k == 0 else None)
     axp.set_xlabel(LABELS["dV_over_V0"])
     axp.set_ylabel(LABELS["pressure_over_pci"])
     axp.grid(alpha=0.3)
-    if jumps.size:
+    if jumps.size or branches:
         axp.legend(fontsize=8, loc="best")
 
     ok = np.isfinite(x) & np.isfinite(U) & (x > 1e-6) & (U > 0)
