@@ -189,6 +189,9 @@ def read_table(path: str) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"config file {path!r} is not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"config file {path!r} is not UTF-8 text (byte {exc.start}: "
+                         f"{exc.reason}); TOML files must be UTF-8") from None
     except OSError as exc:
         raise InputError(f"config file {path!r} cannot be read ({exc.strerror})") from None
 

@@ -183,10 +183,11 @@ def test_cli_run_diagram_info(tmp_path):
     ("[shell]\nlam = 2\nfoo = 1\n", "unknown key shell.foo"),
     ("[shell\n", "not valid TOML"),
     ('[load]\ncontrol = "force"\n', "load.control"),
+    ("[shell]\nslenderness = 50  # \xe9\xff\n", "is not UTF-8 text"),
 ])
 def test_cli_run_rejects_bad_config(tmp_path, text, word):
     cfg = tmp_path / "bad.toml"
-    cfg.write_text(text)
+    cfg.write_bytes(text.encode("latin-1"))
     r = _cli(["run", str(cfg)], tmp_path)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
