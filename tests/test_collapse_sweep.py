@@ -209,16 +209,18 @@ def test_collapse_stopped_before_its_target_is_failed(tmp_path):
 def test_stale_checkpoint_is_not_resumed(tmp_path):
     import json
 
-    from pshell.jobs.collapse import config_hash
+    from pshell.jobs.collapse import CHECKPOINT_LAYOUT, config_hash
     from pshell.sweeps.run import _usable_checkpoint
 
     point = load_sweep(SPEC).points[0]
     path, ckpt = str(tmp_path / "p.nc"), tmp_path / "p.ckpt.npz"
     assert not _usable_checkpoint(point, path, 1)
     good = config_hash(point.config)
-    for meta, usable in (({"config_hash": good, "n_ranks": 1}, True),
-                         ({"config_hash": "0" * 16, "n_ranks": 1}, False),
-                         ({"config_hash": good, "n_ranks": 2}, False)):
+    lay = CHECKPOINT_LAYOUT
+    for meta, usable in (({"config_hash": good, "n_ranks": 1, "layout": lay}, True),
+                         ({"config_hash": "0" * 16, "n_ranks": 1, "layout": lay}, False),
+                         ({"config_hash": good, "n_ranks": 2, "layout": lay}, False),
+                         ({"config_hash": good, "n_ranks": 1}, False)):  # partition order
         np.savez(ckpt, meta=np.array(json.dumps(meta)))
         assert _usable_checkpoint(point, path, 1) == usable
         assert ckpt.exists() == usable  # a stale one is removed: the point starts again
