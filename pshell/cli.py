@@ -150,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branch", action="append", default=[], metavar="RUN.nc",
                    help="collapse runs: also draw this equilibrium branch (a volume-control "
                         "pshell run of the same shell; repeatable)")
+    p.add_argument("--dV-max", type=float, default=None, metavar="X",
+                   help="collapse runs: pressure panel up to dV/V0 = X")
     p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
     p.set_defaults(func=cmd_diagram)
     p = sub.add_parser("energy", help="U / (E h^5/2 R^1/2) of collapse runs on one plot "
@@ -471,7 +473,7 @@ def cmd_diagram(args) -> int:
                 raise InputError(f"{f!r} is not a volume-control run of pshell run "
                                  f"(--branch wants an equilibrium branch in dV/V0)")
         if _rank() == 0:
-            plot_collapse(ds, args.output, branches=branches)
+            plot_collapse(ds, args.output, branches=branches, dV_max=args.dV_max)
         _say(f"wrote {args.output}")
         return 0
     if args.branch:

@@ -156,5 +156,5 @@ def test_plot_collapse_with_an_equilibrium_branch(tmp_path):
                          "pressure_over_pci": ("step", 1.0 - (x - 0.025) ** 2 * 400),
                          "n_negative": ("step", (x > 0.025).astype(int))},
                         attrs={"control": "volume"})
-    plot_collapse(collapse_dataset(), str(tmp_path / "b.png"), branches=[branch])
+    plot_collapse(collapse_dataset(), str(tmp_path / "b.png"), branches=[branch], dV_max=0.06)
     assert_only_png(tmp_path, "b.png")

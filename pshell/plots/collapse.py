@@ -204,10 +204,12 @@ def plot_energy_scaling(datasets, path: str) -> None:
     _save(fig, plt, path)
 
 
-def plot_collapse(ds, path: str, title: str | None = None, branches=()) -> None:
+def plot_collapse(ds, path: str, title: str | None = None, branches=(),
+                  dV_max: float | None = None) -> None:
     """Draw the pressure and energy of a collapse run into ``path`` (atomically).
 
-    ``branches`` are equilibrium branches of the same shell traced by arc length
+    ``dV_max`` limits the pressure panel to ``ΔV/V0 <= dV_max`` (e.g. the first
+    jump); ``branches`` are equilibrium branches of the same shell traced by arc length
     under volume control (Datasets of ``pshell run`` with ``dV_over_V0``,
     ``pressure_over_pci`` and ``n_negative`` per step), drawn under the physical
     path on the pressure panel: stable parts solid, unstable parts dashed.
@@ -269,6 +271,8 @@ def plot_collapse(ds, path: str, title: str | None = None, branches=()) -> None:
     axp.grid(alpha=0.3)
     if jumps.size or branches:
         axp.legend(fontsize=8, loc="best")
+    if dV_max is not None:
+        axp.set_xlim(0.0, dV_max)
 
     ok = np.isfinite(x) & np.isfinite(U) & (x > 1e-6) & (U > 0)
     if np.any(ok):
