@@ -77,8 +77,9 @@ CHORD_BELOW = 1e-4
 #: shrinks by less than this factor: the solves are ~1/40 of a factorisation, so a
 #: slow linear rate still pays, a stall does not
 CARRY_RATE = 0.8
-#: steps of a descent taken with one factorisation at most (each still has to lower
-#: the Lagrangian): a solve and two kernel evaluations cost ~1/20 of a factorisation
+#: steps of a descent taken with one factorisation after the one it was made for
+#: (each still has to lower the Lagrangian): a solve and two kernel evaluations cost
+#: ~1/20 of a factorisation
 DESCENT_REUSE = 4
 #: step fractions tried along a shifted-Newton direction that raised the Lagrangian
 BACKTRACK = (0.5, 0.25)
@@ -387,18 +388,22 @@ class StablePath:
         for it in range(1, o.carry_max_it + 1):
             self.prob.residual(w, mu, self.F)
             if not math.isfinite(self.F.norm()):
+                first = None    # back to the start
                 break
             self._fact.solve(self.F, self.dw)
             w.axpy(-1.0, self.dw)
             self.stats.newton_iterations += 1
             nrm = self.norm(self.dw)
             log.debug("carried chord %d: |dw| = %.3e", it, nrm)
-            if not math.isfinite(nrm):
+            if not math.isfinite(nrm) or nrm > o.max_correction:
+                first = None
                 break
             # linear convergence at rate rho leaves an error of about nrm rho / (1 - rho)
+            # (one ratio can be that of the stiff part alone: the estimate is trusted
+            # only within a decade of the tolerance)
             rho = nrm / prev if prev else 1.0
-            if nrm <= o.newton_stol or (rho < CARRY_RATE and nrm * rho / (1.0 - rho)
-                                        <= o.newton_stol):
+            if nrm <= o.newton_stol or (rho < CARRY_RATE and nrm <= 10.0 * o.newton_stol
+                                        and nrm * rho / (1.0 - rho) <= o.newton_stol):
                 start.destroy()
                 index = self._factor(w, mu)
                 self._newton_factorizations = 1
@@ -408,7 +413,7 @@ class StablePath:
             elif nrm > CARRY_RATE * prev:
                 break
             prev = nrm
-        if first is None or not (math.isfinite(nrm) and nrm < first):
+        if first is None or not nrm < first:
             start.copy(w)
         start.destroy()
         return False, o.carry_max_it, -1
@@ -418,12 +423,11 @@ class StablePath:
         Returns (converged, iterations, index, carried)."""
         if self._carry_skip > 0:
             self._carry_skip -= 1
-        elif self.opts.carry_max_it and self._carry and (self._fact is not None
-                                                         or self._carry != "exact"):
-            if self._carry != "exact":
+        elif self.opts.carry_max_it and self._carry:
+            if self._carry != "exact" or self._fact is None:
                 # the last factorisation was one correction away from the accepted
-                # state (Newton, descent) or is gone (resume): redo it at the state,
-                # so that a resumed run repeats the uninterrupted one exactly
+                # state (Newton, descent) or is gone (new contact pattern, resume): redo
+                # it at the state, so that a resumed run repeats the uninterrupted one
                 self._factor(self.w, self.mu)
             self._carry = None
             ok, its, index = self._carried(w, mu)
@@ -463,8 +467,9 @@ class StablePath:
                 w_pred = w.copy()
                 ok, its, index, carried = self._correct(w, mu_new)
                 if ok:
-                    self._refresh(w)
-                    if getattr(self.prob, "pattern_version", 0) != self._version:
+                    # new contact candidates at the converged state: its residual and
+                    # index were those of the old pattern, so it is corrected again
+                    if self._refresh_changed(w):
                         ok, its, index = self._newton(w, mu_new)
                         carried = False
                 moved = w.copy()
@@ -640,6 +645,8 @@ class StablePath:
                 L = self.lagrangian(w, mu)
                 reuse = 0
             self.prob.residual(w, mu, self.F)
+            if self._fact is None:
+                reuse = 0
             if reuse == 0:
                 if facts >= o.descent_max_it:
                     break

@@ -259,7 +259,10 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
                 pending = None
             if rank0 and progress is not None:
                 progress(row, len(rec.jumps))
-            if time.perf_counter() - last_ckpt > cc.checkpoint_interval:
+            # rank 0's clock decides: the save is collective, and the other ranks'
+            # clocks run ahead of rank 0's by its time of writing the file
+            due = time.perf_counter() - last_ckpt > cc.checkpoint_interval
+            if problem.model.comm.tompi4py().bcast(due, root=0):
                 _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
                 last_ckpt = time.perf_counter()
         if not driver.done():
