@@ -633,12 +633,12 @@ class StablePath:
         self._refresh(w)
         self.prob.jacobian(w, mu, self._J)
         scale = self._shift_scale(w, mu)
+        facts = self._feasible(w, mu, scale)
         c = scale * 1e-2
         c_min = scale * 1e-9
         L = self.lagrangian(w, mu)
         r_old = self.F.norm()
         trial = w.duplicate()
-        facts = 0
         reuse = 0       # steps taken with the current factorisation since it was made
         while True:
             if self._refresh_changed(w):
@@ -709,6 +709,33 @@ class StablePath:
         trial.destroy()
         raise PathError(f"the descent at mu = {mu:.10g} did not reach a stable state in "
                         f"{o.descent_max_it} factorisations")
+
+    def _feasible(self, w: PETSc.Vec, mu: float, scale: float, steps: int = 2) -> int:
+        """Bring the start of a descent onto the constraints (in place); returns the
+        factorisations used.  A jump starts from a state that violates them (the
+        predictor, or the old state, at the new ``mu``), and there the Lagrangian is
+        no merit function: the multiplier part of a shifted step grows like the
+        shift times the violation, so every step raises ``L`` and a larger shift
+        makes it worse.  Steps with the large shift ``c = scale`` (a short move of
+        the displacements, which satisfies the linearised constraints) are taken
+        without test until the constraint residual is second-order small."""
+        g = w.duplicate()
+        facts = 0
+        try:
+            for _ in range(steps):
+                self.prob.residual(w, mu, self.F)
+                self.F.copy(g)
+                g.pointwiseMult(g, self.mult_mask)
+                if g.norm() <= 1e-12 * max(self.F.norm(), 1e-300):
+                    break
+                self._factor(w, mu, scale)
+                facts += 1
+                self.stats.descent_iterations += 1
+                self._fact.solve(self.F, self.dw)
+                w.axpy(-1.0, self.dw)
+        finally:
+            g.destroy()
+        return facts
 
     def _refresh_changed(self, w: PETSc.Vec) -> bool:
         before = self._version

@@ -133,3 +133,23 @@ def test_carried_factorisation_saves_factorisations_and_changes_no_state():
     assert len(shared) > 20
     for x1, x0_ in shared:
         assert np.abs(x1 - x0_).max() < 1e-7
+
+
+@pytest.mark.mpi
+def test_descent_from_a_state_off_the_constraint():
+    """A jump starts from a state that violates the constraint (the predictor at the
+    new parameter): the descent first brings it onto the constraint, then lowers the
+    Lagrangian, and ends on a stable equilibrium at the same parameter."""
+    k = 0.5
+    prob = snap_spring(k)
+    xs = -math.sqrt((1 - k) / 3)
+    ys = xs + (xs**3 - xs) / k
+    mu = ys + 0.01                       # just past the fold: only the right well
+    x0 = _left_well(k, ys - 0.01)
+    path = StablePath(prob, prob.vec([x0, ys - 0.01, -k * (ys - 0.01 - x0)]), ys - 0.01, 2.0)
+    w = prob.vec([x0 + 0.05, ys - 0.01, 0.0])   # y off the constraint y = mu by 0.01
+    path._descend(w, mu, "trust_region")
+    x = prob.gather(w)
+    assert abs(x[1] - mu) < 1e-12
+    assert abs(x[1] - (x[0] + (x[0] ** 3 - x[0]) / k)) < 1e-8 and 3 * x[0] ** 2 > 1 - k
+    assert x[0] > 0                      # the other well
