@@ -68,21 +68,21 @@ class _ShellProblem:
         ``3 n_vertices`` displacement entries, then the border entries.  The
         distribution of a mesh is not reproducible from run to run, so a state
         kept across runs (a checkpoint) is kept in this order."""
-        mpi = w.getComm().tompi4py()
+        from pshell.shell.distributed import gather_natural
+
+        loc = self.model.local
+        own = loc.owned_vertices
         arr = w.getArray(readonly=True)
         sl = self.asm.owned_displacement_slice()
-        extra = arr[sl.stop:].copy() if self.asm.is_last else None
-        parts = mpi.gather((self._natural_index(), arr[sl].reshape(-1, 3).copy(), extra), root=0)
-        if parts is None:
+        vals = np.zeros((loc.points.shape[0], 3))
+        vals[np.flatnonzero(own)[np.argsort(loc.vertex_global[own])]] = arr[sl].reshape(-1, 3)
+        u = gather_natural(loc, vals)
+        # the border entries live on the last rank
+        mpi = w.getComm().tompi4py()
+        parts = mpi.gather(arr[sl.stop:].copy() if self.asm.is_last else None, root=0)
+        if u is None:
             return None
-        n = self.model.local.n_vertices_global
-        u = np.empty((n, 3))
-        border = np.zeros(0)
-        for gid, vals, ex in parts:
-            u[gid] = vals
-            if ex is not None:
-                border = ex
-        return np.concatenate([u.reshape(-1), border])
+        return np.concatenate([u.reshape(-1), parts[-1]])
 
     def scatter_natural(self, arr: np.ndarray | None) -> PETSc.Vec:
         """A new state vector from :meth:`gather_natural`'s array (given on rank 0)."""

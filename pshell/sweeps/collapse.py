@@ -45,7 +45,7 @@ import os
 import numpy as np
 
 from pshell.errors import InputError
-from pshell.sweeps.merge import axis_coords, status_var, sweep_attrs
+from pshell.sweeps.merge import axis_coords, mark_status, status_var, sweep_attrs
 from pshell.sweeps.points import POINTS, point_path
 from pshell.sweeps.spec import SweepSpec
 
@@ -182,15 +182,8 @@ def merge_collapse(spec: SweepSpec, out: str):
         if got is None or got[0].get("sweep_config_hash") != p.config_hash:
             continue
         a, c = got
-        if a.get("sweep_status") == "failed":
-            status[p.index] = 2
-            error[p.index] = str(a.get("error", ""))
-            floats["wall_time_s"][p.index] = float(a.get("wall_time_s", np.nan))
-            ints["n_ranks"][p.index] = int(a.get("n_ranks", -1))
+        if not mark_status(a, p.index, status, error, floats, ints):
             continue
-        if a.get("sweep_status") != "done":
-            continue
-        status[p.index] = 1
         for k, (attr, _, _) in FLOATS.items():
             floats[k][p.index] = float(a.get(attr, np.nan))
         for k, (attr, _) in INTS.items():

@@ -66,6 +66,22 @@ _LONG = {
 }
 
 
+def mark_status(attrs: dict, i: int, status, error, floats: dict, ints: dict) -> bool:
+    """Enter point ``i``'s state from its file's attributes: status 1 and True when
+    it is done; for a failed point status 2, its error, wall time and ranks (and
+    False); otherwise False (the point stays missing)."""
+    if attrs.get("sweep_status") == "failed":
+        status[i] = 2
+        error[i] = str(attrs.get("error", ""))
+        floats["wall_time_s"][i] = float(attrs.get("wall_time_s", np.nan))
+        ints["n_ranks"][i] = int(attrs.get("n_ranks", -1))
+        return False
+    if attrs.get("sweep_status") != "done":
+        return False
+    status[i] = 1
+    return True
+
+
 def merge_sweep(spec: SweepSpec, out: str):
     """The merged Dataset of the point files in ``out`` (not written); a sweep of
     collapse runs is merged by :func:`pshell.sweeps.collapse.merge_collapse`."""
@@ -91,15 +107,8 @@ def merge_sweep(spec: SweepSpec, out: str):
         a = read_attrs(path) if os.path.exists(path) else None
         if a is None or a.get("sweep_config_hash") != p.config_hash:
             continue
-        if a.get("sweep_status") == "failed":
-            status[p.index] = 2
-            error[p.index] = str(a.get("error", ""))
-            floats["wall_time_s"][p.index] = float(a.get("wall_time_s", np.nan))
-            ints["n_ranks"][p.index] = int(a.get("n_ranks", -1))
+        if not mark_status(a, p.index, status, error, floats, ints):
             continue
-        if a.get("sweep_status") != "done":
-            continue
-        status[p.index] = 1
         for k in _FLOAT:
             floats[k][p.index] = float(a.get(k, np.nan))
         for k in _INT:
