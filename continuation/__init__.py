@@ -4,7 +4,7 @@
 from .arclength import Continuation
 from .branch import Branch, Event, Point
 from .options import ContinuationOptions, OptionsError
-from .switching import switch_branch
+from .switching import NormalForm, normal_form, switch_branch
 
 __all__ = ["Branch", "Continuation", "ContinuationOptions", "Event", "OptionsError", "Point",
-           "switch_branch"]
+           "NormalForm", "normal_form", "switch_branch"]

@@ -16,10 +16,29 @@ stability index and the bordered system ``[[J, F_mu], [t_k^T W, t_mu,k /
 mu_s^2]] (t, t_mu) = (0, 1)`` the new tangent, oriented along ``t_k`` by
 construction (its inner product with ``t_k`` is positive), so a fold is a sign
 change of ``t_mu``.  The step size follows the Newton count (target
-``newton_target_it``: ``ds <- ds clip((target / its)^2, 1/2, 2)``); it is
-halved when the corrector fails, when the tangent turns too much, or when the
-stability index jumps by more than one (see the options), and it stays in
-``[ds_min, ds_max]``.
+``newton_target_it``: ``ds <- ds clip((target / its)^2, 1/2, 2)``) and, with an
+eigenvalue monitor, the eigenvalue nearest 0: while it approaches 0 the next
+step is at most ``eig_step_factor`` times the arc length at which its linear
+extrapolation reaches 0, so a crossing lands inside a step instead of a dip
+being stepped over.  It is halved when the corrector fails, when the tangent
+turns too much, when the stability index jumps by more than one (see the
+options) or when a caller's ``accept`` hook vetoes the step, and it stays in
+``[ds_min, ds_max]``.  A converged point on which MUMPS reports null pivots
+(a tangent singular to working precision: neither side of a crossing) is
+reported and, once per step, avoided by a 10 % shorter step.
+
+The eigenvalue monitor is verified at every point: the number of negative
+monitored eigenvalues must account for the inertia's stability index (the
+negatives outside the monitored window are counted once, by Sylvester's law).
+Where it does not -- an eigenvalue that came from the bulk between two points
+and that a warm-started monitor missed -- the monitor is recomputed from fresh
+random vectors, then by :func:`stability.eigen.verified_nearest` (whole
+clusters, inertia check of the window).
+
+The path is an iterator (:meth:`Continuation.steps`): a caller can stop it,
+veto steps and see every point as it comes; :meth:`Continuation.run` consumes
+it.  Statistics are per branch.  :meth:`Continuation.state` and ``resume=``
+continue a run from a checkpoint.
 """
 
 from __future__ import annotations
@@ -27,15 +46,17 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
 
 import numpy as np
 from petsc4py import PETSc
 
-from stability.eigen import nearest_eigenvalues
+from stability.eigen import nearest_eigenvalues, verified_nearest
 from stability.tracking import NearestTracker, free_rows
 
 from .bordered import BorderedSolver
-from .branch import Branch, Point
+from .branch import Branch, Event, Point
+from .cache import FactorizationCache
 from .events import detect_events
 from .options import ContinuationOptions
 
@@ -48,6 +69,11 @@ DIVERGENCE = 1e3
 #: 1e-4 instead of 1e-6 cuts the monitor's cost ~4-fold and moves the stored values by
 #: < 1e-3 relative (measured at level 4, R/h = 100), the path not at all.
 MONITOR_TOL = 1e-4
+#: relative gap in |lam| that closes a cluster of the verified eigensolves (monitor repairs
+#: and event modes)
+CLUSTER_GAP = 1e-2
+#: a step that lands on a singular tangent (MUMPS null pivots) is retried this much shorter
+NULL_PIVOT_NUDGE = 0.9
 
 
 class Continuation:
@@ -82,9 +108,21 @@ class Continuation:
         self._tmp = problem.create_vec()
         self.ms = float(problem.mu_scale)
         self.B = problem.stability_b()
+        self.cache = FactorizationCache(problem, self.solver, self.J)
         self.n_newton = 0
         self.n_eigensolves = 0
+        self.n_rejected = 0
+        self.n_monitor_repairs = 0
+        self.n_null_pivot_points = 0
         self.last_chord_its = 0
+        self.branch: Branch | None = None
+        self._outside = 0  # negative eigenvalues verified to lie outside the monitored window
+        self._counters0: dict = {}
+        self._t0 = 0.0
+        self._last: Point | None = None  # the point the iterator yielded last
+        self._before: Point | None = None  # and the one before it
+        self._steps = 0
+        self._switched = False
         self.tracker, self.free = None, None
         if self.opts.n_eigenvalues:
             try:
@@ -93,7 +131,6 @@ class Continuation:
                                               prefix=eig_prefix)
             except ValueError as err:
                 log.debug("eigenvalue monitor on SLEPc: %s", err)
-        self.factored: Point | None = None  # the point whose J is factorised now
 
     # weighted geometry ---------------------------------------------------
     def wdot(self, a: PETSc.Vec, b: PETSc.Vec) -> float:
@@ -141,10 +178,8 @@ class Continuation:
             prob.dF_dmu(w, mu, self.Fmu)
             fresh = not (reuse and it == 1) and not (it >= 3 and rate <= o.chord_rate)
             if fresh:
-                prob.jacobian(w, mu, self.J)
-                self.factored = None
                 try:
-                    self.solver.factor(self.J)
+                    self.cache.factor(w, mu)
                 except PETSc.Error:
                     return False, it, mu
             elif it > 1:
@@ -177,10 +212,10 @@ class Continuation:
                arclength: float, ds: float, its: int, tangent=None) -> Point:
         """Factorise ``J`` at a converged point: inertia, tangent, diagnostics."""
         prob = self.problem
-        prob.jacobian(w, mu, self.J)
+        self.cache.factor(w, mu)
         prob.dF_dmu(w, mu, self.Fmu)
-        self.solver.factor(self.J)
-        n_neg = self.solver.inertia().index(prob.n_constraints)
+        inertia = self.solver.inertia()
+        n_neg = inertia.index(prob.n_constraints)
         if tangent is None:
             c, d = self._row(prev_tw, prev_tmu)
             zero = w.duplicate()
@@ -196,44 +231,99 @@ class Continuation:
         prob.residual(w, mu, self.F)
         pt = Point(w=w, mu=float(mu), tw=tw, tmu=float(tmu), arclength=float(arclength),
                    step_size=float(ds), newton_its=int(its), n_negative=int(n_neg),
-                   residual_norm=float(self.F.norm()), observed=prob.observe(w, mu))
-        self.factored = pt
+                   residual_norm=float(self.F.norm()), observed=prob.observe(w, mu),
+                   n_zero=int(inertia.zero))
+        self.cache.tag(pt)
+        if inertia.zero:
+            self.n_null_pivot_points += 1
+            log.warning("MUMPS reports %d null pivot(s) at %s = %.8e: the tangent is singular "
+                        "to working precision there", inertia.zero,
+                        getattr(prob, "parameter_name", "mu"), mu)
         return pt
 
     def _monitor(self, point: Point) -> None:
-        """Eigenvalues nearest 0 at an accepted point (its J is the one factorised).
-
-        First by :class:`stability.tracking.NearestTracker`, a few block
-        iterations from the previous point's block with multi-right-hand-side
-        solves (~3x cheaper per vector than single ones at level 5); where the
-        spectrum near 0 is too dense for that (approaching a collapse), by
-        Krylov-Schur from the sum of the tracked vectors.
-        """
-        if self.opts.n_eigenvalues and self.factored is point:
-            # warm-started from the block of the last point: along a path the spectrum
-            # near 0 moves little from one point to the next
-            res = (self.tracker.solve(self.J, self.B, self.solver.fac, self.free)
-                   if self.tracker is not None else None)
-            if res is not None and len(res) == self.opts.n_eigenvalues:
+        """Eigenvalues nearest 0 at an accepted point (its J is the one factorised),
+        checked against the point's inertia (see the module docstring)."""
+        nev = self.opts.n_eigenvalues
+        if not (nev and self.cache.holds(point)):
+            return
+        vals = self._monitor_values(nev, fresh=False)
+        check = 0
+        if not self._accounts_for(vals, point.n_negative):
+            self.n_monitor_repairs += 1
+            log.info("eigenvalue monitor: %d negative of %s against index %d; recomputing",
+                     int(np.sum(vals < 0)), np.array2string(vals, precision=3),
+                     point.n_negative)
+            check = 1
+            vals = self._monitor_values(nev, fresh=True)
+            if not self._accounts_for(vals, point.n_negative):
+                check = 2
+                res = verified_nearest(self.J, self.B, nev, self.problem.n_constraints,
+                                       factorization=self.solver.fac, cluster_tol=CLUSTER_GAP,
+                                       prefix=self.eig_prefix)
                 self.n_eigensolves += 1
-            else:
-                # the block did not converge in its few iterations (a dense spectrum
-                # near 0, which a single-vector Krylov method separates sooner)
-                start = self.tracker.start_vector(self.J) if self.tracker else None
-                res = self.eigenvalues(self.opts.n_eigenvalues, tol=MONITOR_TOL,
-                                       initial=[start] if start is not None else None)
-                if start is not None:
-                    start.destroy()
-            point.eigenvalues = np.sort(res.values)
-            for v in res.vectors:
-                v.destroy()
+                vals = np.sort(np.asarray(res.values)[:nev])
+                for v in res.vectors:
+                    v.destroy()
+                if res.cut:
+                    check = 3
+                    log.warning("eigenvalue monitor at mu = %.8e not verified", point.mu)
+                else:
+                    # the window (-r, r) is complete: the other negatives lie below -r
+                    inside = int(np.sum(np.abs(res.values) < res.radius))
+                    self._outside = point.n_negative - int(np.sum(
+                        np.asarray(res.values)[:inside] < 0))
+        if check < 2 and len(vals) and np.all(vals < 0):
+            self._outside = point.n_negative - len(vals)
+        point.eigenvalues = vals
+        point.monitor_check = check
+
+    def _accounts_for(self, vals: np.ndarray, n_negative: int) -> bool:
+        """Whether the monitored values explain the stability index: as many negative
+        ones as the index minus those known to lie outside the window, or only
+        negative ones (the window then lies inside the negative part)."""
+        neg = int(np.sum(vals < 0))
+        if len(vals) and neg == len(vals):
+            return n_negative >= neg
+        return neg == n_negative - self._outside
+
+    def _monitor_values(self, nev: int, fresh: bool) -> np.ndarray:
+        """The ``nev`` eigenvalues nearest 0 at the factorised point, sorted: by the
+        tracker, warm-started from the previous block (``fresh``: from random vectors);
+        where the block does not converge, by Krylov-Schur (from the tracked vectors'
+        sum, or, ``fresh``, from SLEPc's own start)."""
+        res = None
+        if self.tracker is not None:
+            if fresh:
+                self.tracker.reset()
+            res = self.tracker.solve(self.J, self.B, self.solver.fac, self.free)
+        if res is not None and len(res) == nev:
+            self.n_eigensolves += 1
+        else:
+            # the block did not converge in its few iterations (a dense spectrum
+            # near 0, which a single-vector Krylov method separates sooner)
+            start = (self.tracker.start_vector(self.J)
+                     if self.tracker is not None and not fresh else None)
+            res = self.eigenvalues(nev, tol=MONITOR_TOL,
+                                   initial=[start] if start is not None else None)
+            if start is not None:
+                start.destroy()
+        for v in res.vectors:
+            v.destroy()
+        return np.sort(np.asarray(res.values))
 
     def factor_at(self, point: Point) -> None:
         """Make the factorisation in hand that of ``J`` at ``point``."""
-        if self.factored is not point:
-            self.problem.jacobian(point.w, point.mu, self.J)
-            self.solver.factor(self.J)
-            self.factored = point
+        self.cache.ensure(point)
+
+    def verified_modes(self, point: Point, nev: int):
+        """Eigenpairs nearest 0 at ``point``, whole clusters, checked by Sylvester's law
+        (:func:`stability.eigen.verified_nearest`)."""
+        self.cache.ensure(point)
+        self.n_eigensolves += 1
+        return verified_nearest(self.J, self.B, nev, self.problem.n_constraints,
+                                factorization=self.solver.fac, cluster_tol=CLUSTER_GAP,
+                                prefix=self.eig_prefix)
 
     def eigenvalues(self, nev: int, tol: float | None = None, initial: list | None = None):
         """Eigenpairs of ``J x = lam B x`` nearest 0 at the last factorised point
@@ -254,7 +344,7 @@ class Continuation:
         mu = a.mu + sigma * tmu
         c, d = self._row(tw, tmu)
         g0 = c.dot(a.w) + d * a.mu + sigma
-        ok, its, mu = self.correct(w, mu, c, d, g0, reuse=self.factored is a,
+        ok, its, mu = self.correct(w, mu, c, d, g0, reuse=self.cache.holds(a),
                                    max_move=self.opts.max_correction * abs(sigma))
         c.destroy()
         if not ok:
@@ -279,7 +369,8 @@ class Continuation:
         c.destroy()
         return pt
 
-    def run(self, w0: PETSc.Vec, mu0: float, tangent=None, callback=None) -> Branch:
+    def run(self, w0: PETSc.Vec, mu0: float, tangent=None, callback=None,
+            accept=None) -> Branch:
         """Trace the branch through ``(w0, mu0)``.
 
         Without ``tangent`` the first point is converged at fixed ``mu0`` and
@@ -287,43 +378,74 @@ class Continuation:
         with ``tangent = (tw, tmu)`` (a unit vector in the weighted norm),
         ``(w0, mu0)`` must already be a solution and the path leaves it along
         ``tangent`` (branch switching).  ``callback(point, branch)`` is called
-        collectively after every accepted point.
+        collectively after every accepted point; ``accept`` as in :meth:`steps`.
+        """
+        for point in self.steps(w0, mu0, tangent=tangent, accept=accept):
+            if callback:
+                callback(point, self.branch)
+        return self.branch
+
+    def steps(self, w0: PETSc.Vec | None, mu0: float, tangent=None, accept=None,
+              resume: dict | None = None) -> Iterator[Point]:
+        """The path as an iterator: yields every accepted point once it is on
+        ``self.branch`` (after the events located inside its step).
+
+        ``accept(candidate, point) -> bool``, called collectively before a step
+        from ``point`` to the converged ``candidate`` is accepted, can veto it
+        (the step is then halved, as a failed one).  ``resume``: the dict of
+        :meth:`state` of an interrupted run; the path goes on from its last
+        point as the uninterrupted run would have (``w0``, ``mu0`` and
+        ``tangent`` are then ignored).  When the iterator is exhausted
+        ``self.branch`` has its stop reason and statistics (per branch).
         """
         o = self.opts
-        t0 = time.perf_counter()
-        branch = Branch(parameter_name=getattr(self.problem, "parameter_name", "mu"))
-        if tangent is None:
-            point = self.start(w0, mu0)
-            if point is None:
-                branch.stop_reason = "start_failed"
-                return self._close(branch, t0)
+        self._begin()
+        if resume is not None:
+            branch, point, prev, steps = self._restore(resume)
+            self.branch = branch
+            self._switched = bool(resume["switched"])
+            reason = self._stop_reason(prev, point, branch) if prev is not None else ""
+            if reason:
+                branch.stop_reason = reason
+                self._close(branch)
+                return
+            ds = self._next_ds(prev, point, point.step_size) if prev is not None else o.ds
         else:
-            point = self.finish(w0.copy(), mu0, None, 0.0, 0.0, 0.0, 0, tangent=tangent)
-        self._monitor(point)
-        branch.points.append(point)
-        if callback:
-            callback(point, branch)
-        prev = None
-        ds = o.ds
-        steps = 0
+            branch = self.branch = Branch(
+                parameter_name=getattr(self.problem, "parameter_name", "mu"))
+            if tangent is None:
+                point = self.start(w0, mu0)
+                if point is None:
+                    branch.stop_reason = "start_failed"
+                    self._close(branch)
+                    return
+            else:
+                point = self.finish(w0.copy(), mu0, None, 0.0, 0.0, 0.0, 0, tangent=tangent)
+            self._monitor(point)
+            branch.points.append(point)
+            self._switched = tangent is not None
+            self._last, self._before, self._steps = point, None, 0
+            yield point
+            prev, ds, steps = None, o.ds, 0
         while True:
             if steps >= o.max_steps:
                 branch.stop_reason = "max_steps"
                 break
-            new, ds = self._step(point, prev, ds)
+            new, ds = self._step(point, prev, ds, accept)
             if new is None:
                 branch.stop_reason = "step_size"
                 break
             steps += 1
             self._monitor(new)
-            if o.detect_events and not (steps == 1 and tangent is not None):
-                for ev in detect_events(self, point, new, branch):
-                    ev.step = len(branch.points)
-                    branch.points.append(ev.point)
-                    branch.events.append(ev)
+            if o.detect_events and not (steps == 1 and self._switched):
+                for q, ev in detect_events(self, point, new, branch, before=prev):
+                    if ev is not None:
+                        ev.step = len(branch.points)
+                        branch.events.append(ev)
+                    branch.points.append(q)
             branch.points.append(new)
-            if callback:
-                callback(new, branch)
+            self._last, self._before, self._steps = new, point, steps
+            yield new
             if prev is not None and not prev.is_event:
                 prev.release()
             prev, point = point, new
@@ -331,14 +453,27 @@ class Continuation:
             if reason:
                 branch.stop_reason = reason
                 break
-            ds = min(o.ds_max, max(o.ds_min, ds * float(np.clip(
-                (o.newton_target_it / max(point.newton_its - point.chord_its, 1)) ** 2,
-                0.5, 2.0))))
-        return self._close(branch, t0)
+            ds = self._next_ds(prev, point, ds)
+        self._last = self._before = None
+        self._close(branch)
 
-    def _step(self, point: Point, prev: Point | None, ds: float):
+    def _next_ds(self, prev: Point, point: Point, ds: float) -> float:
+        """The next step: from the Newton count, capped by the eigenvalue monitor."""
+        o = self.opts
+        ds = ds * float(np.clip(
+            (o.newton_target_it / max(point.newton_its - point.chord_its, 1)) ** 2, 0.5, 2.0))
+        if o.eig_step_factor and len(prev.eigenvalues) and len(point.eigenvalues):
+            lam_prev = float(np.min(np.abs(prev.eigenvalues)))
+            lam = float(np.min(np.abs(point.eigenvalues)))
+            width = abs(point.arclength - prev.arclength)
+            if lam < lam_prev and width > 0:
+                ds = min(ds, o.eig_step_factor * lam * width / (lam_prev - lam))
+        return min(o.ds_max, max(o.ds_min, ds))
+
+    def _step(self, point: Point, prev: Point | None, ds: float, accept=None):
         """One accepted step from ``point`` (halving on failure); ``(new, ds)``."""
         o = self.opts
+        nudged = False
         while ds >= o.ds_min:
             direction = None
             if o.predictor == "secant" and prev is not None:
@@ -351,17 +486,31 @@ class Continuation:
             new = self.point_at(point, ds, direction)
             if direction is not None:
                 direction[0].destroy()
-            if new is not None:
-                cos = self.cosine(point, new)
-                jump = abs(new.n_negative - point.n_negative)
-                if (cos >= o.min_cos or ds / 2 < o.ds_min) and (
-                        jump <= o.max_index_jump or ds / 2 < o.ds_event):
-                    return new, ds
+            if new is None:
+                log.info("step %.3e: corrector failed, halving", ds)
+                self.n_rejected += 1
+                ds /= 2
+                continue
+            cos = self.cosine(point, new)
+            jump = abs(new.n_negative - point.n_negative)
+            ok = (cos >= o.min_cos or ds / 2 < o.ds_min) and (
+                jump <= o.max_index_jump or ds <= o.ds_event)
+            if ok and new.n_zero and not nudged and NULL_PIVOT_NUDGE * ds >= o.ds_min:
+                # a singular tangent is on neither side of a crossing: step a little shorter
+                new.release()
+                nudged = True
+                ds *= NULL_PIVOT_NUDGE
+                continue
+            if ok and accept is not None and not accept(new, point):
+                log.info("step %.3e vetoed by the caller", ds)
+                ok = False
+            if ok:
+                return new, ds
+            if not (accept is not None and cos >= o.min_cos and jump <= o.max_index_jump):
                 log.info("step %.3e rejected: tangent turned (cos %.3f) or index jumped "
                          "by %d", ds, cos, jump)
-                new.release()
-            else:
-                log.info("step %.3e: corrector failed, halving", ds)
+            new.release()
+            self.n_rejected += 1
             ds /= 2
         return None, ds
 
@@ -378,12 +527,129 @@ class Continuation:
                 return "target"
         return ""
 
-    def _close(self, branch: Branch, t0: float) -> Branch:
-        branch.stats = {"factorizations": self.solver.n_factorizations,
-                        "newton_iterations": self.n_newton,
-                        "bordered_fallbacks": self.solver.n_fallbacks,
-                        "eigensolves": self.n_eigensolves,
-                        "wall_time_s": time.perf_counter() - t0}
+    # checkpoints ---------------------------------------------------------
+    def state(self) -> dict:
+        """What :meth:`steps` needs to go on from the point it yielded last
+        (collective; call it between two yields).
+
+        Vectors are converted by the problem's ``gather_natural`` (an array
+        in a layout independent of the distribution, on rank 0) so that
+        another run, on another distribution, can resume; the dict is complete
+        on rank 0 (vector entries are None elsewhere).  It holds the branch's
+        scalars and events (with their points' states and modes), the last two
+        points' states and tangents (the secant predictor and the step control
+        need them), the eigenvalue monitor's block, the per-branch statistics
+        so far and whether the factorisation in hand is the last point's.
+        """
+        if self._last is None or self.branch is None:
+            raise RuntimeError("Continuation.state() is only defined between two yields "
+                               "of Continuation.steps()")
+        prob, br = self.problem, self.branch
+        nat = prob.gather_natural
+        points = [_scalars(p) for p in br.points]
+        index = {id(p): i for i, p in enumerate(br.points)}
+        events = []
+        for ev in br.events:
+            events.append({"kind": ev.kind, "step": ev.step, "mu": ev.mu,
+                           "multiplicity": ev.multiplicity,
+                           "n_negative_before": ev.n_negative_before,
+                           "n_negative_after": ev.n_negative_after,
+                           "eigenvalues": np.asarray(ev.eigenvalues), "located": ev.located,
+                           "point": index[id(ev.point)], "w": nat(ev.point.w),
+                           "tw": nat(ev.point.tw), "modes": [nat(m) for m in ev.modes]})
+        ends = {}
+        for name, p in (("last", self._last), ("before", self._before)):
+            ends[name] = None if p is None else {
+                "point": index[id(p)], "w": nat(p.w), "tw": nat(p.tw)}
+        block = None
+        if self.tracker is not None and self.tracker.block is not None:
+            v = self.problem.create_vec()
+            block = []
+            for j in range(self.tracker.block.shape[1]):
+                v.getArray()[:] = self.tracker.block[:, j]
+                block.append(nat(v))
+            v.destroy()
+        now = self._counters()
+        stats = {k: now[k] - self._counters0.get(k, 0) + self.branch.stats.get(k, 0)
+                 for k in now}
+        stats["wall_time_s"] = (time.perf_counter() - self._t0
+                                + self.branch.stats.get("wall_time_s", 0.0))
+        stats["resumed"] = self.branch.stats.get("resumed", 0)
+        return {"parameter_name": br.parameter_name, "points": points, "events": events,
+                "ends": ends, "steps": self._steps, "switched": self._switched,
+                "outside": self._outside, "tracker_block": block,
+                "factored_last": self.cache.holds(self._last), "stats": stats}
+
+    def _restore(self, state: dict):
+        """The branch, last point, point before it and step count of a :meth:`state`."""
+        prob = self.problem
+        br = Branch(parameter_name=state["parameter_name"])
+        br.points = [Point(w=None, tw=None, **sc) for sc in state["points"]]
+        for e in state["events"]:
+            p = br.points[e["point"]]
+            p.w, p.tw = prob.scatter_natural(e["w"]), prob.scatter_natural(e["tw"])
+            br.events.append(Event(kind=e["kind"], step=e["step"], mu=e["mu"],
+                                   multiplicity=e["multiplicity"],
+                                   n_negative_before=e["n_negative_before"],
+                                   n_negative_after=e["n_negative_after"], point=p,
+                                   eigenvalues=np.asarray(e["eigenvalues"]),
+                                   modes=[prob.scatter_natural(m) for m in e["modes"]],
+                                   located=bool(e["located"])))
+        ends = []
+        for name in ("last", "before"):
+            end = state["ends"][name]
+            if end is None:
+                ends.append(None)
+                continue
+            p = br.points[end["point"]]
+            if p.w is None:
+                p.w, p.tw = prob.scatter_natural(end["w"]), prob.scatter_natural(end["tw"])
+            ends.append(p)
+        last, before = ends
+        if state["tracker_block"] is not None and self.tracker is not None:
+            cols = []
+            for arr in state["tracker_block"]:
+                v = prob.scatter_natural(arr)
+                cols.append(v.getArray(readonly=True).copy())
+                v.destroy()
+            self.tracker.block = np.column_stack(cols)
+        self._outside = int(state["outside"])
+        stats = dict(state["stats"])
+        stats["resumed"] = int(stats.get("resumed", 0)) + 1
+        br.stats = stats
+        if state["factored_last"]:
+            self.cache.ensure(last)
+        self._last, self._before, self._steps = last, before, int(state["steps"])
+        return br, last, before, int(state["steps"])
+
+    def _counters(self) -> dict:
+        return {"factorizations": self.solver.n_factorizations,
+                "newton_iterations": self.n_newton,
+                "bordered_fallbacks": self.solver.n_fallbacks,
+                "eigensolves": self.n_eigensolves,
+                "rejected_steps": self.n_rejected,
+                "monitor_repairs": self.n_monitor_repairs,
+                "null_pivot_points": self.n_null_pivot_points}
+
+    def _begin(self) -> None:
+        """Counters and clock of a new branch (statistics are per branch)."""
+        self._counters0 = self._counters()
+        self._t0 = time.perf_counter()
+        self._outside = 0
+        self._last = self._before = None
+        self._steps = 0
+
+    def _close(self, branch: Branch) -> Branch:
+        now = self._counters()
+        stats = {k: now[k] - self._counters0.get(k, 0) for k in now}
+        carried = branch.stats if branch.stats.get("resumed") else {}
+        for k, v in carried.items():
+            if k in stats:
+                stats[k] += v
+        stats["wall_time_s"] = time.perf_counter() - self._t0 + carried.get("wall_time_s", 0.0)
+        if carried:
+            stats["resumed"] = carried["resumed"]
+        branch.stats = stats
         log.info("continuation stopped: %s", branch.stop_message)
         return branch
 
@@ -391,3 +657,15 @@ class Continuation:
         self.solver.destroy()
         for obj in (self.J, self.F, self.Fmu, self.W, self._tmp):
             obj.destroy()
+
+
+_SCALARS = ("mu", "tmu", "arclength", "step_size", "newton_its", "n_negative", "residual_norm",
+            "observed", "eigenvalues", "is_event", "chord_its", "n_zero", "monitor_check")
+
+
+def _scalars(p: Point) -> dict:
+    """The fields of a point that a checkpoint keeps for every point (no vectors)."""
+    out = {k: getattr(p, k) for k in _SCALARS}
+    out["observed"] = dict(p.observed)
+    out["eigenvalues"] = np.asarray(p.eigenvalues).copy()
+    return out

@@ -39,6 +39,10 @@ class Point:
     eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0))
     is_event: bool = False
     chord_its: int = 0  # of newton_its, those that reused an older factorisation
+    n_zero: int = 0  # null pivots MUMPS reported in the tangent's LDL^T
+    #: how the eigenvalue monitor was obtained: 0 warm-started and consistent with the
+    #: inertia, 1 recomputed from fresh vectors, 2 verified by Sylvester's law, 3 unverified
+    monitor_check: int = 0
 
     def release(self) -> None:
         """Free the state vectors (scalars are kept)."""
@@ -98,6 +102,7 @@ class Branch:
             "tangent_mu": ("step", np.array([p.tmu for p in pts])),
             "residual_norm": ("step", np.array([p.residual_norm for p in pts])),
             "is_event": ("step", np.array([p.is_event for p in pts], dtype=np.int8)),
+            "n_zero_pivots": ("step", np.array([p.n_zero for p in pts], dtype=np.int32)),
         }
         keys = [k for k in (pts[0].observed if pts else {}) if k != name]
         for k in keys:
@@ -108,6 +113,8 @@ class Branch:
             for i, p in enumerate(pts):
                 eig[i, :len(p.eigenvalues)] = p.eigenvalues
             data["eig"] = (("step", "mode"), eig)
+            data["monitor_check"] = ("step", np.array([p.monitor_check for p in pts],
+                                                      dtype=np.int8))
         ev = self.events
         data.update({
             "event_kind": ("event", np.array([e.kind for e in ev], dtype=str)),
@@ -135,6 +142,12 @@ class Branch:
         ds["event_step"].attrs["long_name"] = "step index of the located event point"
         ds["is_event"].attrs["long_name"] = "1 where the point is a located event"
         ds["tangent_mu"].attrs["long_name"] = "parameter component of the unit tangent"
+        ds["n_zero_pivots"].attrs["long_name"] = (
+            "null pivots of the tangent's LDL^T (MUMPS): singular to working precision")
+        if "monitor_check" in ds:
+            ds["monitor_check"].attrs["long_name"] = (
+                "eigenvalue monitor: 0 consistent with the inertia, 1 recomputed from fresh "
+                "vectors, 2 verified by Sylvester's law, 3 unverified")
         ds.attrs.update({"stop_reason": self.stop_reason, "stop_message": self.stop_message})
         ds.attrs.update({f"stats_{k}": v for k, v in self.stats.items()})
         return ds

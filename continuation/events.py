@@ -22,7 +22,9 @@ Crossings within ``cluster_tol * mu_scale`` of the first form one
 event whose multiplicity is the jump of ``n_negative`` over that window;
 further crossings between the window and ``b`` are located as further
 events.  Each located event carries the eigenpairs nearest 0 (multiplicity
-plus ``n_event_modes``).
+plus ``n_event_modes``, extended to whole clusters and verified by the
+inertia).  Several events inside one step are separated first by splitting
+the step (see :func:`detect_events`).
 """
 
 from __future__ import annotations
@@ -36,9 +38,115 @@ from .branch import Branch, Event, Point
 
 log = logging.getLogger(__name__)
 
+#: a step is halved at most this many times (recursively) to separate its events
+MAX_SPLIT = 6
 
-def detect_events(cont, a: Point, b: Point, branch: Branch) -> list[Event]:
-    """Located events between the consecutive points ``a`` and ``b``."""
+
+def detect_events(cont, a: Point, b: Point, branch: Branch, before: Point | None = None
+                  ) -> list[tuple[Point, Event | None]]:
+    """Every fold and branch point between the consecutive points ``a`` and ``b``.
+
+    The step is first split (halved, recursively, at most ``MAX_SPLIT`` times)
+    while a piece may hold more than its end points show:
+
+    * ``t_mu`` changes sign while the index does not change by exactly one (a
+      fold together with a branch point, or two crossings);
+    * ``t_mu`` keeps its sign but the cubic Hermite interpolant of ``mu(s)``
+      (values and slopes ``t_mu`` at both ends) turns twice inside: two folds
+      (a small snap) inside one step;
+    * the index is equal at both ends but the monitored eigenvalue nearest 0
+      on either side of it, interpolated by the parabola through the point
+      ``before`` and both ends, dips through 0 and back inside: a loop of an
+      eigenvalue (two branch points) between two equally stable points.
+
+    Then each piece's events are located as before.  Returns, in order of arc
+    length, the points to insert between ``a`` and ``b``: located events (with
+    their :class:`Event`) and the points at which the step was split (with
+    None; their state vectors are released).
+    """
+    parts = _partition(cont, a, b, before, 0)
+    out: list[tuple[Point, Event | None]] = []
+    for lo, hi in zip(parts[:-1], parts[1:], strict=True):
+        out.extend(_piece_events(cont, lo, hi))
+        if hi is not b:
+            out.append((hi, None))
+    for p in parts[1:-1]:
+        p.release()
+    return out
+
+
+def _partition(cont, a: Point, b: Point, before: Point | None, depth: int) -> list[Point]:
+    """``[a, ..., b]``: the step split until no piece is suspect (see detect_events)."""
+    o = cont.opts
+    width = b.arclength - a.arclength
+    resolved = abs(width) * max(abs(a.tmu), abs(b.tmu)) <= o.locate_tol * cont.ms
+    if depth >= MAX_SPLIT or resolved or abs(width) <= 2 * o.ds_min or not _suspect(
+            a, b, before):
+        return [a, b]
+    m = cont.point_at(a, width / 2)
+    if m is None:
+        return [a, b]
+    cont._monitor(m)
+    log.info("step from mu = %.6e split at mu = %.6e (events may hide inside)", a.mu, m.mu)
+    return _partition(cont, a, m, before, depth + 1) + _partition(cont, m, b, a, depth + 1)[1:]
+
+
+def _suspect(a: Point, b: Point, before: Point | None) -> bool:
+    flip = a.tmu * b.tmu < 0
+    dn = b.n_negative - a.n_negative
+    if flip:
+        return abs(dn) != 1
+    return _hermite_turns(a, b) or (dn == 0 and _eigenvalue_loop(before, a, b))
+
+
+def _hermite_turns(a: Point, b: Point) -> bool:
+    """Whether ``d mu / ds`` of the cubic Hermite interpolant on ``[a, b]`` has two
+    zeros inside (it then changes sign twice: two folds)."""
+    L = b.arclength - a.arclength
+    ma, mb = a.tmu * L, b.tmu * L  # slopes in t = (s - s_a) / L
+    d = b.mu - a.mu
+    # d mu / dt = c2 t^2 + c1 t + c0
+    c2, c1, c0 = 3 * ma + 3 * mb - 6 * d, 6 * d - 4 * ma - 2 * mb, ma
+    if c2 == 0.0:
+        return False
+    disc = c1 * c1 - 4 * c2 * c0
+    if disc <= 0.0:
+        return False
+    roots = (-c1 + np.array([-1.0, 1.0]) * math.sqrt(disc)) / (2 * c2)
+    return bool(np.all((roots > 0.0) & (roots < 1.0)))
+
+
+def _eigenvalue_loop(before: Point | None, a: Point, b: Point) -> bool:
+    """Whether the monitored eigenvalue nearest 0 above (below) the negative (positive)
+    ones, on the parabola through ``before``, ``a`` and ``b``, has a minimum below 0
+    (a maximum above 0) strictly between ``a`` and ``b``."""
+    pts = (before, a, b)
+    if before is None or any(len(p.eigenvalues) == 0 for p in pts):
+        return False
+    negs = [int(np.sum(p.eigenvalues < 0)) for p in pts]
+    if len(set(negs)) != 1:
+        return False
+    s = np.array([p.arclength for p in pts])
+    if len(set(s)) != 3:
+        return False
+    for side in (1.0, -1.0):
+        vals = [p.eigenvalues[side * p.eigenvalues > 0] for p in pts]
+        if any(len(v) == 0 for v in vals):
+            continue
+        lam = np.array([side * np.min(side * v) for v in vals])
+        c2, c1, c0 = np.polyfit(s, lam, 2)
+        if side * c2 <= 0:
+            continue
+        s_star = -c1 / (2 * c2)
+        lo, hi = sorted((a.arclength, b.arclength))
+        if lo < s_star < hi and side * (c0 - c1 * c1 / (4 * c2)) < 0:
+            return True
+    return False
+
+
+def _piece_events(cont, a: Point, b: Point) -> list[tuple[Point, Event]]:
+    """The events between ``a`` and ``b`` once the step is split: a fold (a sign
+    change of ``t_mu``), or the branch points of the index change."""
     if a.tmu * b.tmu < 0:
         point, located = _locate(cont, a, b, "fold")
         ev = Event(kind="fold", step=-1, mu=point.mu,
@@ -46,12 +154,12 @@ def detect_events(cont, a: Point, b: Point, branch: Branch) -> list[Event]:
                    n_negative_before=a.n_negative, n_negative_after=b.n_negative,
                    point=point, eigenvalues=np.zeros(0), located=located)
         _attach_modes(cont, ev)
-        return [ev]
+        return [(point, ev)]
     events = []
     start = a
     while start.n_negative != b.n_negative:
         ev, window = _locate_branch_point(cont, start, b)
-        events.append(ev)
+        events.append((ev.point, ev))
         if start is not a:
             start.release()
         if window is None:
@@ -107,6 +215,13 @@ def _locate(cont, a: Point, b: Point, kind: str) -> tuple[Point, bool]:
         q = cont.point_at(a, s)
         if q is None:
             s = lo + width / 2
+            q = cont.point_at(a, s)
+            if q is None:
+                break
+        if q.n_zero:
+            # a singular tangent (MUMPS null pivots) belongs to neither side
+            tried.append(q)
+            s += 0.01 * width * (1 if s < lo + width / 2 else -1)
             q = cont.point_at(a, s)
             if q is None:
                 break
@@ -169,11 +284,13 @@ def _copy_point(p: Point) -> Point:
 
 
 def _attach_modes(cont, ev: Event) -> None:
-    """Eigenpairs of the tangent nearest 0 at the event point."""
-    cont.factor_at(ev.point)
-    res = cont.eigenvalues(max(ev.multiplicity, 1) + cont.opts.n_event_modes)
+    """Eigenpairs of the tangent nearest 0 at the event point: whole clusters, verified
+    by Sylvester's law (:meth:`Continuation.verified_modes`)."""
+    res = cont.verified_modes(ev.point, max(ev.multiplicity, 1) + cont.opts.n_event_modes)
     order = np.argsort(np.abs(res.values), kind="stable")
     ev.eigenvalues = np.asarray(res.values)[order]
     ev.modes = [res.vectors[i] for i in order]
+    if res.cut:
+        log.warning("%s at mu = %.8e: eigenpairs nearest 0 not verified", ev.kind, ev.mu)
     log.info("%s at mu = %.8e (multiplicity %d), eigenvalues nearest 0: %s", ev.kind, ev.mu,
              ev.multiplicity, np.array2string(ev.eigenvalues[:4], precision=3))

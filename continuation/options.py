@@ -54,9 +54,10 @@ class ContinuationOptions:
     max_index_jump, ds_event
         Reject (and halve) a step across which the stability index changes
         by more than ``max_index_jump`` while the step is longer than
-        ``ds_event``: near a sharp corner of an imperfect path a long step can
-        land on a neighbouring branch, and a cluster of crossings is better
-        resolved by short steps.
+        ``ds_event`` (a step of at most ``ds_event`` is accepted): near a
+        sharp corner of an imperfect path a long step can land on a
+        neighbouring branch, and a cluster of crossings is better resolved by
+        short steps.
     mu_min, mu_max
         Bounds of the parameter; the run stops after the step that leaves them.
     max_events
@@ -77,6 +78,11 @@ class ContinuationOptions:
         Eigenvalues of the tangent nearest 0 stored at every point (0: none).
     n_event_modes
         Eigenpairs computed at each located event, beyond its multiplicity.
+    eig_step_factor
+        With an eigenvalue monitor: while the eigenvalue nearest 0 approaches 0,
+        the next step is at most this multiple of the arc length at which its
+        linear extrapolation reaches 0 (0: no such cap).  2 puts a predicted
+        crossing in the middle of the next step.
     chord_rate
         Chord (Shamanskii) corrector: after the first fresh Newton iteration
         the factorisation is kept while the corrections shrink at least by
@@ -110,6 +116,7 @@ class ContinuationOptions:
     n_eigenvalues: int = 0
     n_event_modes: int = 2
     chord_rate: float = 0.0
+    eig_step_factor: float = 2.0
 
     def __post_init__(self) -> None:
         pos = ("ds", "ds_min", "ds_max", "newton_stol", "locate_tol", "max_correction",
@@ -141,6 +148,11 @@ class ContinuationOptions:
         _check(isinstance(self.chord_rate, int | float) and not isinstance(self.chord_rate, bool)
                and 0.0 <= self.chord_rate < 1.0,
                f"continuation chord_rate must lie in [0, 1), got {self.chord_rate!r}")
+        _check(isinstance(self.eig_step_factor, int | float)
+               and not isinstance(self.eig_step_factor, bool)
+               and math.isfinite(self.eig_step_factor) and self.eig_step_factor >= 0.0,
+               f"continuation eig_step_factor must be a number >= 0, got "
+               f"{self.eig_step_factor!r}")
         _check(isinstance(self.cluster_tol, int | float) and 0.0 <= self.cluster_tol < 0.1,
                f"continuation cluster_tol must lie in [0, 0.1), got {self.cluster_tol!r}")
         _check(not self.target_name or math.isfinite(self.target_value),

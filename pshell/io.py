@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import datetime
+import math
 import os
 import platform
 import sys
@@ -187,3 +188,17 @@ def spheroid_fit(x: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
     M = np.stack([rho2, z**2], axis=1)
     coef, *_ = np.linalg.lstsq(M, np.ones(len(x)), rcond=None)
     return float(coef[0] ** -0.5), float(coef[1] ** -0.5)
+
+
+def total_wall_time(wall_s) -> float:
+    """Wall time (s) of a run over all its sessions, from the per-step clock ``wall_s``.
+
+    Runs resumed before the clock was carried over restarted it at each session; the
+    last reading of each session then adds up (a run whose clock never restarts gives
+    its last reading).  Time while a run was paused (SIGSTOP) counts.
+    """
+    w = np.asarray(wall_s, dtype=np.float64)
+    w = w[np.isfinite(w)]
+    if not len(w):
+        return math.nan
+    return float(w[np.flatnonzero(np.diff(w) < 0)].sum() + w[-1])

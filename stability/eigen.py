@@ -52,6 +52,7 @@ class EigenResult:
     vectors: list = field(repr=False)
     cut: bool = False
     residuals: np.ndarray | None = None
+    radius: float = float("nan")  # verified: every eigenvalue in (-radius, radius) is here
 
     def __len__(self) -> int:
         return len(self.values)
@@ -255,3 +256,62 @@ def _solve(A, B, nev, ncv, target, hermitian_b, prefix, factorization=None,
     vals = np.asarray(vals)[order]
     return EigenResult(values=vals, vectors=[vecs[i] for i in order],
                        residuals=np.asarray(resid)[order])
+
+
+def verified_nearest(A: PETSc.Mat, B: PETSc.Mat | None, nev: int, n_constraints: int,
+                     factorization=None, cluster_tol: float = 1e-3, tol: float = 1e-8,
+                     max_rounds: int = 4, prefix: str = "stab_") -> EigenResult:
+    """The eigenpairs of ``A x = lam B x`` nearest 0, whole clusters, verified.
+
+    ``A`` symmetric and possibly indefinite (a tangent past a fold), ``B``
+    positive semi-definite and zero on the ``n_constraints`` constraint rows.
+    At least ``nev`` pairs by increasing ``|lam|``; the set is extended until
+    the next ``|lam|`` lies outside the last cluster (relative gap in ``|lam|``
+    above ``cluster_tol``), so no cluster of nearly equal magnitudes is cut.
+    Then Sylvester's law checks that nothing nearer 0 was missed: with ``r``
+    in that gap, ``count(lam < r) - count(lam < -r)`` (the inertias of
+    ``A - r B`` and ``A + r B``, two factorisations) is the number of
+    eigenvalues in ``(-r, r)``; more than returned means missed copies, and
+    the solve is repeated with a larger subspace.  ``res.cut`` is True when
+    ``max_rounds`` did not settle it.  ``r`` is kept as ``res.radius``: the
+    inertia then places the other negative eigenvalues below ``-r``.
+    """
+    _apply_defaults(prefix)
+    want = int(nev)
+    res = None
+    for _round in range(max_rounds):
+        extra = max(4, want // 2)
+        res = _solve(A, B, want + extra, max(2 * (want + extra) + 8, 16), 0.0, True, prefix,
+                     factorization, tol)
+        mags = np.abs(res.values)
+        end = next((i for i in range(want, len(mags))
+                    if mags[i] - mags[i - 1] > cluster_tol * mags[i]), None)
+        if end is not None:
+            r = 0.5 * (mags[end - 1] + mags[end])
+        elif 0 < len(mags) < want + extra:
+            # fewer converged than asked (a small problem: perhaps its whole spectrum);
+            # the inertia says whether anything lies between them and twice the largest
+            end, r = len(mags), 2.0 * mags[-1]
+        else:
+            want = max(want + extra, len(mags) + 1)
+            _drop(res.vectors)
+            continue
+        inside = (count_below(A, B, r, n_constraints, prefix)
+                  - count_below(A, B, -r, n_constraints, prefix))
+        if inside > end:
+            want = inside
+            _drop(res.vectors)
+            continue
+        _drop(res.vectors[end:])
+        res.values, res.vectors = res.values[:end], res.vectors[:end]
+        res.residuals, res.cut = res.residuals[:end], inside != end
+        res.radius = float(r)
+        return res
+    res.cut = True
+    res.radius = float("nan")
+    return res
+
+
+def _drop(vectors: list) -> None:
+    for v in vectors:
+        v.destroy()

@@ -105,6 +105,10 @@ class NearestTracker:
         self.n_solves = 0
         self._calls = 0
 
+    def reset(self) -> None:
+        """Forget the tracked block: the next call starts from random vectors."""
+        self.block = None
+
     def start_vector(self, A: PETSc.Mat) -> PETSc.Vec | None:
         """The sum of the ``nev`` leading tracked vectors, a single starting vector
         rich in all the wanted directions (``None`` before the first call)."""

@@ -72,6 +72,13 @@ class DenseProblem:
         B.assemble()
         return B
 
+    def gather_natural(self, v) -> np.ndarray | None:
+        full = self.gather(v)
+        return full if self.comm.tompi4py().rank == 0 else None
+
+    def scatter_natural(self, arr):
+        return self.vec(self.comm.tompi4py().bcast(arr, root=0))
+
     def observe(self, w, mu):
         x = self.gather(w)
         return {f"x{i}": float(v) for i, v in enumerate(x)}
@@ -98,6 +105,16 @@ def pitchfork() -> DenseProblem:
                         lambda x, mu: np.array([[3 * x[0] ** 2 - mu, 0.0], [0.0, 2.0]]),
                         lambda x, mu: np.array([-x[0], 0.0]), 2)
 
+
+
+def transcritical() -> DenseProblem:
+    """``x^2 - mu x = 0`` (energy ``x^3/3 - mu x^2/2``, ``J = 2x - mu``) with a stiff
+    second unknown: branch point at ``mu = 0``, where the trivial branch ``x = 0``
+    (stable for ``mu < 0``) crosses ``x = mu`` (stable for ``mu > 0``); reduced
+    equation along ``zeta = (+-1, 0)``: ``b1 = -1``, ``b2 = +-2``, ``b3 = 0``."""
+    return DenseProblem(lambda x, mu: np.array([x[0] ** 2 - mu * x[0], 2 * x[1]]),
+                        lambda x, mu: np.array([[2 * x[0] - mu, 0.0], [0.0, 2.0]]),
+                        lambda x, mu: np.array([-x[0], 0.0]), 2)
 
 TRUSS = {"a": 1.0, "b": 0.3, "EA": 1.0}
 

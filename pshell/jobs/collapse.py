@@ -37,6 +37,7 @@ from petsc4py import PETSc
 from continuation.stable_path import JumpRecord, PathError, StablePath
 from pshell.config import RunConfig
 from pshell.errors import InputError
+from pshell.io import total_wall_time
 from pshell.problems.collapse import CollapseProblem
 from pshell.shell.contact import brute_force_min_gap
 from pshell.shell.model import build_model, limit_points
@@ -207,6 +208,10 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
         driver.restore(meta["mu"], meta["dmu"], meta["step"], w, wp, meta["mu_prev"],
                        meta["stats"], meta.get("carry"))
         rec.rows, rec.jumps = list(meta["rows"]), list(meta["jumps"])
+        if rec.rows:
+            # the run's clock goes on from where the checkpoint left it (wall_s per step and
+            # wall_time_s are totals over all sessions)
+            t0 -= total_wall_time([r["wall_s"] for r in rec.rows])
         seg = int(meta["segment"])
         if rank0:
             shapes_at.update({k[6:]: v for k, v in data.items() if k.startswith("shape_")})
@@ -372,7 +377,8 @@ def format_collapse(ds) -> str:
              f"  {a['n_steps']} volume steps to dV/V0 = {float(ds.dV_over_V0[-1]):.4f} "
              f"({'finished' if a['finished'] else 'not finished'}), {a['n_jumps']} jumps, "
              f"{a['stats_newton_iterations']} Newton iterations, "
-             f"{a['stats_factorizations']} factorisations, {a['wall_time_s']:.1f} s"]
+             f"{a['stats_factorizations']} factorisations, "
+             f"{max(a['wall_time_s'], total_wall_time(ds.wall_s.values)):.1f} s"]
     for k in range(ds.sizes.get("jump", 0)):
         lines.append(f"  jump at dV/V0 = {float(ds.jump_dV_over_V0[k]):.6f}: p/p_ci "
                      f"{float(ds.jump_pressure_before_over_pci[k]):.5f} -> "

@@ -23,8 +23,8 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``contact_range_over_h``   range of the contact penalty / h (mesh dependent)
 ``mesh_level``, ``p_ci``, ``pogorelov_scale``  known for every point (from its config)
 ``n_steps``, ``n_jumps``, ``n_newton_iterations``, ``n_factorizations``,
-``n_ranks``, ``n_dofs``, ``wall_time_s``  cost (``wall_time_s`` of the last session
-                           of a resumed point)
+``n_ranks``, ``n_dofs``, ``wall_time_s``  cost (``wall_time_s`` over all sessions of a
+                           resumed point, pauses included)
 ``error``                  why a failed point failed
 ``point_file``             the point's file, relative to the merged file's folder
 
@@ -45,6 +45,7 @@ import os
 import numpy as np
 
 from pshell.errors import InputError
+from pshell.io import total_wall_time
 from pshell.sweeps.merge import axis_coords, mark_status, status_var, sweep_attrs
 from pshell.sweeps.points import POINTS, point_path
 from pshell.sweeps.spec import SweepSpec
@@ -73,7 +74,7 @@ FLOATS = {
     "min_gap_brute_over_h_all": ("min_gap_brute_over_h_all", "1",
                                  "smallest brute-force gap of the run / h"),
     "contact_range_over_h": ("contact_range_over_h", "1", "contact penalty range / h"),
-    "wall_time_s": ("wall_time_s", "s", "wall time of the run (its last session)"),
+    "wall_time_s": ("wall_time_s", "s", "wall time of the run, all its sessions"),
 }
 #: integer results (-1 unless done): name -> (attribute, long name)
 INTS = {
@@ -111,6 +112,9 @@ def _read_point(path: str):
     try:
         with netCDF4.Dataset(path) as nc:
             attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+            if "wall_s" in nc.variables:
+                attrs["wall_time_s"] = max(float(attrs.get("wall_time_s", 0.0)), total_wall_time(
+                    np.asarray(nc.variables["wall_s"][:], dtype=np.float64)))
             curves = {}
             if attrs.get("sweep_status") == "done":
                 x = np.asarray(nc.variables["dV_over_V0"][:], dtype=np.float64)
