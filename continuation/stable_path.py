@@ -172,6 +172,7 @@ class PathStats:
     rejected_steps: int = 0
     descent_iterations: int = 0
     pattern_rebuilds: int = 0
+    null_pivot_states: int = 0  # factorisations with MUMPS null pivots (singular tangents)
 
 
 @dataclass
@@ -267,7 +268,11 @@ class StablePath:
     def restore(self, mu: float, dmu: float, step: int, w: PETSc.Vec,
                 w_prev: PETSc.Vec | None, mu_prev: float | None, stats: dict,
                 carry: dict | None = None) -> None:
-        """Resume from :meth:`state` values (vectors are copied)."""
+        """Resume from :meth:`state` values (vectors are copied).
+
+        The factorisation that the uninterrupted run had in hand is not kept: the
+        first step after a resume factorises once more (one more in ``stats`` and in
+        that step's count), and otherwise does what the uninterrupted run does."""
         carry = carry or {}
         self._carry_skip = int(carry.get("skip", 0))
         self._carry_stalls = int(carry.get("stalls", 0))
@@ -300,7 +305,11 @@ class StablePath:
             self._version = version
 
     def _factor(self, w: PETSc.Vec, mu: float, shift: float = 0.0) -> int:
-        """Assemble ``J(w) + shift B``, factorise; returns the stability index."""
+        """Assemble ``J(w) + shift B``, factorise; returns the stability index.
+
+        Null pivots (a tangent singular to working precision) count as negative
+        ones: a singular tangent does not verify a minimum, so such a state is
+        never accepted as stable (the driver shortens the step or descends)."""
         self.prob.jacobian(w, mu, self._J)
         if shift:
             d = self.bdiag.copy()
@@ -312,7 +321,12 @@ class StablePath:
         else:
             self._fact.refactor(self._J)
         self.stats.factorizations += 1
-        return self._fact.inertia().index(self.prob.n_constraints)
+        inertia = self._fact.inertia()
+        if inertia.zero:
+            self.stats.null_pivot_states += 1
+            log.warning("MUMPS reports %d null pivot(s) at mu = %.10g (shift %.3g): a singular "
+                        "tangent, not counted as stable", inertia.zero, mu, shift)
+        return inertia.index(self.prob.n_constraints) + inertia.zero
 
     def norm(self, v: PETSc.Vec) -> float:
         return math.sqrt(max(self.prob.inner(v, v), 0.0))
@@ -609,6 +623,9 @@ class StablePath:
         if dist < o.jump_min_move or e_before - e_after <= 1e-6 * abs(e_before):
             log.info("descent at mu = %.8g came back (distance %.3g, energy drop %.3g): "
                      "a step, not a jump", mu, dist, e_before - e_after)
+            # the step control reads the work of a corrector: one above the target keeps
+            # the step (the count of the last Newton correction is not this step's)
+            self._newton_factorizations = max(o.newton_target_it - 1, 1) + 1
             self._accept(w, mu, o.newton_target_it + 1, jumped=False)
             return None
         rec = JumpRecord(mu=mu, mu_last_stable=self.mu, energy_before=e_before,

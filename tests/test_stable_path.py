@@ -153,3 +153,20 @@ def test_descent_from_a_state_off_the_constraint():
     assert abs(x[1] - mu) < 1e-12
     assert abs(x[1] - (x[0] + (x[0] ** 3 - x[0]) / k)) < 1e-8 and 3 * x[0] ** 2 > 1 - k
     assert x[0] > 0                      # the other well
+
+
+@pytest.mark.mpi
+def test_a_singular_tangent_is_not_counted_as_stable():
+    # k = 1/4: the fold of the snap spring is at x* = -1/2 exactly, where the constrained
+    # tangent k + 3 x^2 - 1 is exactly 0 (a null pivot of the bordered LDL^T, whose
+    # negative pivots alone would read "index 0")
+    k = 0.25
+    prob = snap_spring(k)
+    xs = -0.5
+    ys = xs + (xs**3 - xs) / k
+    w = prob.vec([xs, ys, -k * (ys - xs)])
+    path = StablePath(prob, w, ys, ys + 1.0, StablePathOptions())
+    assert path._factor(w, ys) >= 1
+    assert path.stats.null_pivot_states == 1
+    w_left = prob.vec([-1.0, -1.0, 0.0])
+    assert path._factor(w_left, -1.0) == 0 and path.stats.null_pivot_states == 1
