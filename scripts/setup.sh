@@ -9,7 +9,10 @@ cd "$(dirname "$0")/.."
 DEBS="python3-petsc4py python3-slepc4py python3-mpi4py python3-numpy python3-scipy
 python3-netcdf4 python3-xarray python3-gmsh python3-matplotlib python3-numba
 python3-venv python3-pip python3-setuptools python3-pytest python3-tqdm
+python3-nbclient python3-nbformat python3-ipykernel
 libpetsc-real3.18-dev libslepc-real3.18-dev openmpi-bin"
+# python3-nbclient/-nbformat/-ipykernel: tests/test_notebook.py executes
+# examples/analysis.ipynb (its kernel is the venv's python, which sees them).
 PY=/usr/bin/python3
 
 missing=""
