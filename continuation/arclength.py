@@ -538,7 +538,8 @@ class Continuation:
         on rank 0 (vector entries are None elsewhere).  It holds the branch's
         scalars and events (with their points' states and modes), the last two
         points' states and tangents (the secant predictor and the step control
-        need them), the eigenvalue monitor's block, the per-branch statistics
+        need them), the eigenvalue monitor's block and call count (it seeds the
+        random block after a reset), the per-branch statistics
         so far and whether the factorisation in hand is the last point's.
         """
         if self._last is None or self.branch is None:
@@ -575,9 +576,11 @@ class Continuation:
         stats["wall_time_s"] = (time.perf_counter() - self._t0
                                 + self.branch.stats.get("wall_time_s", 0.0))
         stats["resumed"] = self.branch.stats.get("resumed", 0)
+        # the tracker's call count seeds its random block after a reset (a monitor repair)
+        calls = self.tracker._calls if self.tracker is not None else 0
         return {"parameter_name": br.parameter_name, "points": points, "events": events,
                 "ends": ends, "steps": self._steps, "switched": self._switched,
-                "outside": self._outside, "tracker_block": block,
+                "outside": self._outside, "tracker_block": block, "tracker_calls": calls,
                 "factored_last": self.cache.holds(self._last), "stats": stats}
 
     def _restore(self, state: dict):
@@ -612,7 +615,10 @@ class Continuation:
                 v = prob.scatter_natural(arr)
                 cols.append(v.getArray(readonly=True).copy())
                 v.destroy()
-            self.tracker.block = np.column_stack(cols)
+            # Fortran order, as the tracker keeps it (BLAS rounds otherwise in another order)
+            self.tracker.block = np.asfortranarray(np.column_stack(cols))
+        if self.tracker is not None:
+            self.tracker._calls = int(state.get("tracker_calls", 0))
         self._outside = int(state["outside"])
         stats = dict(state["stats"])
         stats["resumed"] = int(stats.get("resumed", 0)) + 1

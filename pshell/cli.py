@@ -138,7 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config key (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--resume", action="store_true",
-                   help="collapse runs: continue from OUT's checkpoint (OUT.ckpt.npz)")
+                   help="continue from OUT's checkpoint (OUT.ckpt.npz, written every "
+                        "continuation.checkpoint_interval or collapse.checkpoint_interval "
+                        "seconds) where there is one (else the run starts afresh)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("diagram", help="bifurcation diagram of a run (no MPI needed)")
     p.add_argument("file", help="Dataset written by pshell run")
@@ -295,6 +297,8 @@ def cmd_run(args) -> int:
     from petsc4py import PETSc
 
     from pshell.config import load_config
+    from pshell.jobs.checkpoint import checkpoint_path
+    from pshell.jobs.checkpoint import remove as remove_checkpoint
     from pshell.jobs.run import format_run, run_continuation
 
     cfg = load_config(args.config, args.set)
@@ -302,11 +306,11 @@ def cmd_run(args) -> int:
     _check_output(output, ".nc")
     if cfg.control == "collapse":
         return _run_collapse(cfg, output, args)
-    if args.resume:
-        raise InputError("--resume is for collapse runs (load.control = \"collapse\")")
+    ckpt = checkpoint_path(output)
     progress = None if args.no_progress else _Progress(cfg)
     try:
-        ds, shapes = run_continuation(cfg, PETSc.COMM_WORLD, progress=progress)
+        ds, shapes = run_continuation(cfg, PETSc.COMM_WORLD, progress=progress,
+                                      checkpoint=ckpt, resume=args.resume)
     finally:
         if progress is not None:
             progress.close()
@@ -316,6 +320,7 @@ def cmd_run(args) -> int:
         write_run(ds, output, shapes)
         _say(format_run(ds))
         _say(f"wrote {output}" + (f" and {len(shapes)} shape file(s)" if shapes else ""))
+    remove_checkpoint(ckpt, PETSc.COMM_WORLD)  # the results are written: nothing to resume
     return 0
 
 

@@ -28,6 +28,10 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                                              exceeds it
                      target = ""             stop when this per-step variable
                      target_value = nan      (e.g. "dV_over_V0") crosses the value
+                     checkpoint_interval = 120.0   seconds between the checkpoints
+                                             of pshell run (0: at every step;
+                                             pshell.jobs.run); not in the config
+                                             hash (it changes no result)
                      ds = 0.05, ds_min = 1e-5, ds_max = 0.1   steps in the
                                              weighted arc length (RMS displacement
                                              / h, p / p_ci, dV / (V0 h / R))
@@ -100,7 +104,7 @@ SCHEMA: dict[str, dict[str, object]] = {
     "load": {"control": "pressure"},
     "continuation": {**{k: getattr(ContinuationOptions(), k) for k in sorted(CONT_FIELDS)},
                      **CONT_DEFAULTS, "max_pressure_ratio": 2.0, "max_dV_over_V0": 0.2,
-                     "target": "", "target_value": math.nan},
+                     "target": "", "target_value": math.nan, "checkpoint_interval": 120.0},
     "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-4, "step_max": 0.02,
                  "restart_step": 0.001, "grow": 1.6, "newton_max_it": 12,
                  "newton_target_it": 4, "newton_stol": 1e-8, "chord_rate": 0.5,
@@ -112,6 +116,16 @@ SCHEMA: dict[str, dict[str, object]] = {
                  "max_steps": 5000, "gap_check_every": 1},
     "output": {"shapes": "events"},
 }
+
+#: keys that change no result (how often a checkpoint is written): left out of the config
+#: hashes of checkpoints and sweep points, so that a run may be resumed with another value
+#: (and the hashes of configs written before the key existed stay as they were)
+UNHASHED = {("continuation", "checkpoint_interval")}
+#: keys added after configs were first hashed, with the value that reproduces what came
+#: before them: at that value they are left out of the hash, so that the checkpoints and
+#: finished sweep points of older configs keep their hashes (the code version that made a
+#: result is recorded by its provenance, not by the hash)
+LATER_KEYS = {("continuation", "eig_step_factor"): 2.0}
 
 SHAPES = ("events", "all", "none")
 CONTROLS = ("pressure", "volume", "collapse")
@@ -131,6 +145,7 @@ class RunConfig:
     max_dV_over_V0: float
     shapes: str
     table: dict  # the complete key table, for the Dataset's attributes
+    checkpoint_interval: float = 120.0  # seconds between checkpoints of pshell run
 
 
 def _typed(section: str, key: str, value, default):
@@ -165,6 +180,16 @@ def _typed(section: str, key: str, value, default):
             raise InputError(f"{where} must be a list of {len(default)} numbers, got {value!r}")
         return [float(v) for v in value]
     raise AssertionError(where)
+
+
+def hashed_table(table: dict) -> dict:
+    """The key table without the :data:`UNHASHED` keys and the :data:`LATER_KEYS` at
+    their values (what a config hash covers)."""
+    def kept(s, k, v):
+        return (s, k) not in UNHASHED and not (
+            (s, k) in LATER_KEYS and v == LATER_KEYS[(s, k)])
+
+    return {s: {k: v for k, v in keys.items() if kept(s, k, v)} for s, keys in table.items()}
 
 
 def parse_override(text: str) -> tuple[str, str, object]:
@@ -250,6 +275,9 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
     if c["max_dV_over_V0"] >= 1:
         raise InputError(f"continuation.max_dV_over_V0 must be below 1, got "
                          f"{c['max_dV_over_V0']!r}")
+    if not (math.isfinite(c["checkpoint_interval"]) and c["checkpoint_interval"] >= 0):
+        raise InputError(f"continuation.checkpoint_interval must be a number of seconds >= 0, "
+                         f"got {c['checkpoint_interval']!r}")
     if t["output"]["shapes"] not in SHAPES:
         raise InputError(f"output.shapes must be one of {SHAPES}, got "
                          f"{t['output']['shapes']!r}")
@@ -262,7 +290,7 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
                      continuation=cont, collapse=collapse_config(t["collapse"]),
                      max_pressure_ratio=c["max_pressure_ratio"],
                      max_dV_over_V0=c["max_dV_over_V0"], shapes=t["output"]["shapes"],
-                     table=t)
+                     table=t, checkpoint_interval=c["checkpoint_interval"])
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,8 @@ unchanged in parallel; the functions are evaluated on the gathered state.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from petsc4py import PETSc
 
@@ -115,6 +117,20 @@ def transcritical() -> DenseProblem:
     return DenseProblem(lambda x, mu: np.array([x[0] ** 2 - mu * x[0], 2 * x[1]]),
                         lambda x, mu: np.array([[2 * x[0] - mu, 0.0], [0.0, 2.0]]),
                         lambda x, mu: np.array([-x[0], 0.0]), 2)
+
+def _root(mu: float) -> float:
+    return math.sqrt(1.0 - mu) if mu < 1.0 else math.nan
+
+
+def branch_end() -> DenseProblem:
+    """``x = sqrt(1 - mu)`` (energy ``x^2/2 - x sqrt(1 - mu) + y^2``, ``J`` constant)
+    with a stiff second unknown: a branch that ends at ``(x, mu) = (0, 1)``; beyond
+    it (``mu > 1``) the residual is not finite, and no arc-length step from a point
+    closer to the end than the step has a solution."""
+    return DenseProblem(lambda x, mu: np.array([x[0] - _root(mu), 2 * x[1]]),
+                        lambda x, mu: np.array([[1.0, 0.0], [0.0, 2.0]]),
+                        lambda x, mu: np.array([0.5 / _root(mu), 0.0]), 2)
+
 
 TRUSS = {"a": 1.0, "b": 0.3, "EA": 1.0}
 

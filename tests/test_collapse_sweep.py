@@ -209,7 +209,7 @@ def test_collapse_stopped_before_its_target_is_failed(tmp_path):
 def test_stale_checkpoint_is_not_resumed(tmp_path):
     import json
 
-    from pshell.jobs.collapse import CHECKPOINT_LAYOUT, config_hash
+    from pshell.jobs.checkpoint import CHECKPOINT_LAYOUT, config_hash
     from pshell.sweeps.run import _usable_checkpoint
 
     point = load_sweep(SPEC).points[0]

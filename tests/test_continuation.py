@@ -127,12 +127,33 @@ def test_secant_predictor_traces_the_same_curve():
 
 
 def test_gives_up_with_reason_and_keeps_points():
-    # no solution beyond mu = 0 for x^2 + mu = 0 when the fold cannot be
-    # passed (steps forbidden to turn): the run keeps its converged points
-    _c, br = _trace(alg.fold(), [1.0, 0.0], -1.0, ds=0.3, max_steps=50, min_cos=0.9999,
-                    ds_min=1e-3, detect_events=False)
-    assert br.stop_reason in ("step_size", "max_steps")
-    assert len(br.points) > 3 and all(p.mu < 1e-3 for p in br.points)
+    # x = sqrt(1 - mu) ends at mu = 1: once the end is closer than the step, the
+    # corrector fails (no solution on the arc-length plane; beyond the end a residual
+    # that is not finite) at every step size down to ds_min, and the run stops there
+    # with its converged points
+    prob = alg.branch_end()
+    cont = Continuation(prob, ContinuationOptions(ds=0.1, ds_min=1e-3, max_steps=200,
+                                                  newton_target_it=6))
+    attempts = []   # (step size, converged) of every corrector run
+    point_at = cont.point_at
+
+    def recorded(a, sigma, direction=None):
+        new = point_at(a, sigma, direction)
+        attempts.append((sigma, new is not None))
+        return new
+
+    cont.point_at = recorded
+    br = cont.run(prob.vec([1.0, 0.0]), 0.0)
+    assert br.stop_reason == "step_size"
+    assert len(br.points) > 10 and all(p.mu < 1.0 for p in br.points)
+    assert _on_curve(br, lambda p: p.observed["x0"] - math.sqrt(1.0 - p.mu)) < 1e-9
+    last = max(i for i, (_, ok) in enumerate(attempts) if ok)
+    failed = [s for s, _ok in attempts[last + 1:]]
+    assert len(failed) >= 2 and not any(ok for _, ok in attempts[last + 1:])
+    # halved after each failure; the next step, half the last attempted, is below ds_min
+    assert np.allclose(np.array(failed[1:]), np.array(failed[:-1]) / 2, rtol=1e-12)
+    assert failed[-1] >= 1e-3 > failed[-1] / 2
+    assert br.stats["rejected_steps"] >= len(failed)
     ds = br.to_dataset()
     assert ds.attrs["stop_reason"] == br.stop_reason and ds.sizes["step"] == len(br.points)
 

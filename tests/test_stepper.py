@@ -78,6 +78,30 @@ def test_resumed_run_gives_the_same_branch(stop_at):
     assert [e.kind for e in out.events] == ["fold", "fold"]
 
 
+def test_resume_restores_the_eigenvalue_monitor_exactly():
+    # the tracker's block in its own (Fortran) order, so that BLAS rounds as in the
+    # uninterrupted run (a C-ordered copy changed a resumed shell run by roundoff: 2e-10
+    # relative in t_mu next to a fold), and its call count, which seeds the random block
+    # after a reset (a monitor repair)
+    prob = alg.truss()
+    opts = ContinuationOptions(**OPTS)
+    cont = Continuation(prob, opts)
+    it = cont.steps(prob.vec([0, 0]), 0.0)
+    for _ in range(6):
+        next(it)
+    state = cont.state()
+    block, calls = cont.tracker.block.copy(), cont.tracker._calls
+    it.close()
+    assert calls == state["tracker_calls"] > 0
+    rank = MPI.COMM_WORLD.rank
+    blob = MPI.COMM_WORLD.bcast(pickle.dumps(state) if rank == 0 else None, root=0)
+    again = Continuation(prob, opts)
+    again._restore(pickle.loads(blob))
+    assert again.tracker._calls == calls
+    assert again.tracker.block.flags.f_contiguous and cont.tracker.block.flags.f_contiguous
+    assert np.array_equal(again.tracker.block, block)
+
+
 def test_state_outside_the_iterator_is_refused():
     cont = Continuation(alg.truss(), ContinuationOptions(**OPTS))
     with pytest.raises(RuntimeError, match="between two yields"):

@@ -23,11 +23,8 @@ uninterrupted run.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import math
-import os
 import time
 from dataclasses import asdict
 
@@ -36,8 +33,8 @@ from petsc4py import PETSc
 
 from continuation.stable_path import JumpRecord, PathError, StablePath
 from pshell.config import RunConfig
-from pshell.errors import InputError
 from pshell.io import total_wall_time
+from pshell.jobs import checkpoint
 from pshell.problems.collapse import CollapseProblem
 from pshell.shell.contact import brute_force_min_gap
 from pshell.shell.model import build_model, limit_points
@@ -53,21 +50,6 @@ JUMP_VARS = ("jump_dV_over_V0", "jump_dV_over_V0_last_stable", "jump_pressure_be
              "jump_pressure_after_over_pci", "jump_energy_before", "jump_energy_after",
              "jump_n_indentations_before", "jump_n_indentations_after", "jump_index_before",
              "jump_factorizations", "jump_step")
-
-
-#: checkpoints keep states in the original vertex order (the distribution of a mesh
-#: differs from run to run) and no contact candidates (rebuilt at the restored state)
-CHECKPOINT_LAYOUT = "natural"
-
-
-def checkpoint_path(out: str) -> str:
-    return os.path.splitext(out)[0] + ".ckpt.npz"
-
-
-def config_hash(cfg: RunConfig) -> str:
-    """Hash of the complete key table (a checkpoint belongs to one config)."""
-    text = json.dumps(cfg.table, sort_keys=True, default=list)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class _Recorder:
@@ -132,43 +114,13 @@ def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks
     wp = problem.gather_natural(st["w_prev"]) if st["w_prev"] is not None else None
     if rec.X is None:
         return
-    from pshell.io import atomic_path
-
     meta = {"mu": st["mu"], "dmu": st["dmu"], "step": st["step"], "mu_prev": st["mu_prev"],
             "stats": st["stats"], "carry": st["carry"],
             "rows": rec.rows, "jumps": rec.jumps, "segment": segment,
-            "config_hash": cfg_hash, "n_ranks": n_ranks, "layout": CHECKPOINT_LAYOUT}
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, w=w, w_prev=np.zeros(0) if wp is None else wp,
-                 has_prev=np.array(wp is not None),
-                 meta=np.array(json.dumps(meta, default=float)),
-                 **{f"shape_{k}": v for k, v in shapes_at.items()})
-
-
-def _load_checkpoint(path, cfg_hash, n_ranks, comm):
-    mpi = comm.tompi4py()
-    data = None
-    if mpi.rank == 0:
-        try:
-            with np.load(path) as z:
-                data = {k: z[k] for k in z.files}
-            data["meta"] = json.loads(str(data["meta"]))
-        except (OSError, ValueError, KeyError) as exc:
-            data = f"checkpoint {path!r} cannot be read ({exc})"
-    data = mpi.bcast(data, root=0)
-    if isinstance(data, str):
-        raise InputError(data)
-    meta = data["meta"]
-    if meta.get("layout") != CHECKPOINT_LAYOUT:
-        raise InputError(f"checkpoint {path!r} keeps its state in the partition order of the "
-                         f"run that wrote it (older pshell), "
-                         f"which another run cannot reproduce; start the run again")
-    if meta["config_hash"] != cfg_hash:
-        raise InputError(f"checkpoint {path!r} belongs to another configuration")
-    if meta["n_ranks"] != n_ranks:
-        raise InputError(f"checkpoint {path!r} was written on {meta['n_ranks']} rank(s); "
-                         f"resume it on the same number (got {n_ranks})")
-    return data
+            "config_hash": cfg_hash, "n_ranks": n_ranks, "layout": checkpoint.CHECKPOINT_LAYOUT}
+    checkpoint.write(path, meta, {"w": w, "w_prev": np.zeros(0) if wp is None else wp,
+                                  "has_prev": np.array(wp is not None),
+                                  **{f"shape_{k}": v for k, v in shapes_at.items()}})
 
 
 def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = False,
@@ -195,12 +147,12 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
         segments.append(cc.target)
     driver = StablePath(problem, w0, V0, V0 * (1.0 - segments[0]), opts)
     rec = _Recorder(model, problem, cfg)
-    ckpt = checkpoint_path(out)
-    chash = config_hash(cfg)
+    ckpt = checkpoint.checkpoint_path(out)
+    chash = checkpoint.config_hash(cfg)
     seg = 0
     shapes_at: dict[str, np.ndarray] = {}
-    if resume and comm.tompi4py().bcast(os.path.exists(ckpt) if rank0 else None, root=0):
-        data = _load_checkpoint(ckpt, chash, n_ranks, comm)
+    if resume and checkpoint.exists(ckpt, comm):
+        data = checkpoint.read(ckpt, chash, n_ranks, comm)
         meta = data["meta"]
         w = problem.scatter_natural(data["w"] if rank0 else None)
         wp = (problem.scatter_natural(data["w_prev"] if rank0 else None)
@@ -249,7 +201,7 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
            t0, rank0, progress) -> int:
     """Run the driver through the remaining segments; returns the segment reached."""
     V0 = model.reference_volume
-    last_ckpt = time.perf_counter()
+    timer = checkpoint.Timer(cc.checkpoint_interval, model.comm)
     pending = None
     while True:
         for item in driver.run():
@@ -264,12 +216,9 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
                 pending = None
             if rank0 and progress is not None:
                 progress(row, len(rec.jumps))
-            # rank 0's clock decides: the save is collective, and the other ranks'
-            # clocks run ahead of rank 0's by its time of writing the file
-            due = time.perf_counter() - last_ckpt > cc.checkpoint_interval
-            if problem.model.comm.tompi4py().bcast(due, root=0):
+            if timer.due():
                 _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
-                last_ckpt = time.perf_counter()
+                timer.saved()
         if not driver.done():
             break   # max_steps
         lim = limit_points(model, problem.asm.local_displacement(driver.w))
@@ -280,7 +229,7 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
             break
         driver.target = V0 * (1.0 - segments[seg])
         _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
-        last_ckpt = time.perf_counter()
+        timer.saved()
     return seg
 
 

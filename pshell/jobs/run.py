@@ -15,6 +15,10 @@ kind, step, parameter, pressure, ``p/p_ci``, ``dV/V0``, multiplicity, and
 the spherical-harmonic degree of the critical mode.  The critical pressure
 ``p_c`` (first event; attributes ``p_c``, ``p_c_over_pci``,
 ``p_c_over_pc_stiff``, ``critical_kind``) is what sweeps collect.
+
+``pshell run`` writes a checkpoint (:class:`_RunCheckpoint`, ``OUT.ckpt.npz``) every
+``continuation.checkpoint_interval`` seconds; ``--resume`` continues from it to the
+Dataset of an uninterrupted run (``stats_resumed`` counts the resumes).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from petsc4py import PETSc
 from continuation import Continuation
 from pshell.analysis.modes import classify, critical_degree, degree_spectrum, mode_radial_fields
 from pshell.config import RunConfig, with_bounds
+from pshell.jobs import checkpoint as ckpts
 from pshell.problems.controls import PressureControl, VolumeControl
 from pshell.shell.model import build_model, limit_points
 
@@ -38,11 +43,15 @@ UNITS = {"pressure": "E", "volume": "R^3", "energy_membrane": "E R^3",
          "energy_bending": "E R^3", "w_mean": "R", "w_min": "R", "w_max": "R"}
 
 
-def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
+def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None,
+                     checkpoint: str | None = None, resume: bool = False):
     """Trace the branch of ``cfg``; ``(dataset, shapes)`` on rank 0, ``(None, None)``
     elsewhere.  ``shapes`` is a list of ``(label, shape dict)`` for
     :func:`pshell.io.write_run`.  ``progress(point, branch)`` is called
-    collectively after each point."""
+    collectively after each point.  ``checkpoint``: the path of the checkpoint,
+    written every ``cfg.checkpoint_interval`` seconds (None: none); with ``resume``
+    the run goes on from it where it exists (the caller removes it once the
+    results are written)."""
     t0 = time.perf_counter()
     model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, comm)
     problem = PressureControl(model) if cfg.control == "pressure" else VolumeControl(model)
@@ -51,24 +60,36 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
     opts = with_bounds(cfg, p_ci, model.reference_volume)
     mu0 = 0.0 if cfg.control == "pressure" else model.reference_volume
     cont = Continuation(problem, opts)
-    step_shapes = []
+    ckpt = _RunCheckpoint(checkpoint, cfg, comm) if checkpoint else None
+    state, step_shapes = None, []
+    if ckpt is not None and resume and ckpts.exists(checkpoint, comm):
+        state, step_shapes, wall = ckpt.load()
+        t0 -= wall  # the run's clock goes on from the checkpoint's (all sessions)
+        log.info("resumed from %s at step %d", checkpoint, state["steps"])
     zero = np.zeros_like(model.local.points)
-
-    def on_point(point, branch):
+    w0 = None if state is not None else problem.create_vec()
+    for point in cont.steps(w0, mu0, resume=state):
+        branch = cont.branch
         if cfg.shapes == "all":
-            step_shapes.append((len(branch.points) - 1, limit_points(
-                model, problem.asm.local_displacement(point.w))))
+            lim = limit_points(model, problem.asm.local_displacement(point.w))
+            step_shapes.append((len(branch.points) - 1, None if lim is None else lim[:, 1]))
         if progress is not None:
             progress(point, branch)
-
-    branch = cont.run(problem.create_vec(), mu0, callback=on_point)
+        if ckpt is not None and ckpt.timer.due():
+            ckpt.save(cont, step_shapes, time.perf_counter() - t0)
+    branch = cont.branch
+    if w0 is not None:
+        w0.destroy()
     if not branch.points:
         from pshell.jobs.static import SolveError
 
         raise SolveError("the unloaded state did not converge (first point of the path)")
     events = _event_modes(model, problem, branch, cfg)
-    event_shapes = [(k, limit_points(model, problem.asm.local_displacement(e.point.w)))
-                    for k, e in enumerate(branch.events) if cfg.shapes != "none"]
+    event_shapes = []
+    for k, e in enumerate(branch.events):
+        if cfg.shapes != "none":
+            lim = limit_points(model, problem.asm.local_displacement(e.point.w))
+            event_shapes.append((k, None if lim is None else lim[:, 1]))
     ref = limit_points(model, zero)
     cont.destroy()
     wall = time.perf_counter() - t0
@@ -78,8 +99,7 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
     shapes = []
     tri = model.global_mesh.triangles
     for label, items in (("event", event_shapes), ("step", step_shapes)):
-        for k, lim in items:
-            disp = lim[:, 1]
+        for k, disp in items:
             pd = {"displacement": disp,
                   "radial_displacement": np.einsum(
                       "ij,ij->i", disp, ref[:, 0] / np.linalg.norm(ref[:, 0], axis=1)[:, None])}
@@ -89,6 +109,40 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None):
             shapes.append((f"{label}{k:03d}", {"points": ref[:, 0] + disp, "triangles": tri,
                                                "point_data": pd}))
     return ds, shapes
+
+
+class _RunCheckpoint:
+    """The checkpoint of a continuation run (:mod:`pshell.jobs.checkpoint`): the
+    :meth:`Continuation.state` (every point's scalars, the events with their states
+    and modes, the last two points' states and tangents, the eigenvalue monitor's
+    block, the statistics; vectors in the original vertex order) packed into JSON and
+    arrays, the wall time so far, and with ``output.shapes = "all"`` the displacement
+    of the limit surface at every step so far (``step_<k>``)."""
+
+    def __init__(self, path: str, cfg: RunConfig, comm):
+        self.path, self.comm = path, comm
+        self.hash, self.n_ranks = ckpts.config_hash(cfg), comm.tompi4py().size
+        self.timer = ckpts.Timer(cfg.checkpoint_interval, comm)
+
+    def save(self, cont: Continuation, step_shapes, wall: float) -> None:
+        state = cont.state()  # collective
+        if self.comm.tompi4py().rank == 0:
+            arrays = {}
+            meta = {"job": "run", "state": ckpts.pack(state, arrays), "wall_time_s": wall,
+                    "step_shapes": [k for k, _ in step_shapes], "config_hash": self.hash,
+                    "n_ranks": self.n_ranks, "layout": ckpts.CHECKPOINT_LAYOUT}
+            arrays.update({f"step_{k}": disp for k, disp in step_shapes})
+            ckpts.write(self.path, meta, arrays)
+        self.timer.saved()
+
+    def load(self):
+        """``(state, step_shapes, wall_time_s)`` of the checkpoint (collective; the
+        state's vectors and the shapes on every rank)."""
+        data = ckpts.read(self.path, self.hash, self.n_ranks, self.comm)
+        meta = data["meta"]
+        state = ckpts.unpack(meta["state"], data)
+        shapes = [(k, data[f"step_{k}"]) for k in meta["step_shapes"]]
+        return state, shapes, float(meta["wall_time_s"])
 
 
 def _event_modes(model, problem, branch, cfg):
@@ -165,6 +219,7 @@ def _dataset(branch, cfg: RunConfig, model, problem, p_ci, events, wall):
     ds.attrs.update({k: (list(v) if isinstance(v, tuple) else v) for k, v in attrs.items()
                      if v is not None})
     ds.attrs["stats_wall_time_s"] = float(ds.attrs.get("stats_wall_time_s", 0.0))
+    ds.attrs["stats_resumed"] = int(branch.stats.get("resumed", 0))  # sessions after the first
     return ds
 
 

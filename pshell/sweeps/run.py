@@ -222,7 +222,7 @@ def _remove(path: str) -> None:
 
 
 def _checkpoint(path: str) -> str:
-    from pshell.jobs.collapse import checkpoint_path
+    from pshell.jobs.checkpoint import checkpoint_path
 
     return checkpoint_path(path)
 
@@ -231,7 +231,7 @@ def _usable_checkpoint(point: SweepPoint, path: str, n_ranks: int) -> bool:
     """Group rank 0: whether the point's checkpoint exists and can be resumed (same
     config, same number of ranks); one that cannot is removed, and the point starts
     from the beginning."""
-    from pshell.jobs.collapse import CHECKPOINT_LAYOUT, config_hash
+    from pshell.jobs.checkpoint import config_hash, unusable
 
     ckpt = _checkpoint(path)
     if not os.path.exists(ckpt):
@@ -240,12 +240,7 @@ def _usable_checkpoint(point: SweepPoint, path: str, n_ranks: int) -> bool:
     try:
         with np.load(ckpt) as z:
             meta = json.loads(str(z["meta"]))
-        if meta.get("layout") != CHECKPOINT_LAYOUT:
-            why = "it keeps its state in the partition order of an older pshell"
-        elif meta.get("config_hash") != config_hash(point.config):
-            why = "it belongs to another configuration"
-        elif meta.get("n_ranks") != n_ranks:
-            why = f"it was written on {meta.get('n_ranks')} rank(s), the point runs on {n_ranks}"
+        why = unusable(meta, config_hash(point.config), n_ranks)
     except Exception as exc:  # rank 0 alone: must not escape before the group's bcast
         why = f"it cannot be read ({type(exc).__name__}: {exc})"
     if why is None:

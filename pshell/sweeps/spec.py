@@ -42,7 +42,7 @@ import os
 import re
 from dataclasses import dataclass
 
-from pshell.config import SCHEMA, RunConfig, build_config, check_key, read_table
+from pshell.config import SCHEMA, RunConfig, build_config, check_key, hashed_table, read_table
 from pshell.errors import InputError
 
 SPEC_KEYS = ("base", "axes", "set")
@@ -231,7 +231,7 @@ def load_sweep(path: str) -> SweepSpec:
             raise InputError(f"{where}: point {at}: {exc}") from None
         slug = "_".join(f"{a.name}{_slug_part(v)}" for a, v in zip(axes, values, strict=True))
         points.append(SweepPoint(index=index, values=tuple(values), slug=slug, config=cfg,
-                                 config_hash=_hash(cfg.table)))
+                                 config_hash=_hash(hashed_table(cfg.table))))
     collapse = {p.config.control == "collapse" for p in points}
     if len(collapse) > 1:
         raise InputError(f"{where}: the points mix collapse runs (load.control = "
