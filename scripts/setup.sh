@@ -5,6 +5,8 @@
 # demo` and `make test`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# any failing step stops the set-up with the step that failed
+trap 'echo "setup: failed (exit $?) at line $LINENO: $BASH_COMMAND" >&2' ERR
 
 DEBS="python3-petsc4py python3-slepc4py python3-mpi4py python3-numpy python3-scipy
 python3-netcdf4 python3-xarray python3-gmsh python3-matplotlib python3-numba
@@ -53,6 +55,10 @@ for name in ("numpy", "scipy", "numba", "llvmlite", "mpi4py", "petsc4py", "slepc
         pass
 PYEOF
 export PIP_CONSTRAINT="$PWD/.venv/constraints.txt"
-.venv/bin/python -m pip install -q --no-build-isolation --no-deps -e . 2>&1 | grep -v "^$" || true
-.venv/bin/python -c "import pshell, continuation, stability" 
+if ! log=$(.venv/bin/python -m pip install -q --no-build-isolation --no-deps -e . 2>&1); then
+    echo "$log" >&2
+    echo "setup: installing pshell into .venv failed (pip install -e .; output above)" >&2
+    exit 1
+fi
+.venv/bin/python -c "import pshell, continuation, stability, tqdm, nbclient" 
 echo "setup: ok ($(.venv/bin/python -c 'from petsc4py import PETSc; print("PETSc %d.%d.%d" % PETSc.Sys.getVersion())'))"
