@@ -1,0 +1,145 @@
+"""The README's numbers against the result files they quote.
+
+Two kinds of check:
+
+* a fenced block right after ``<!-- check: pshell ARGS -->`` must be what
+  ``pshell ARGS`` prints now (for tables printed from committed files, e.g.
+  ``pshell info`` of a sweep);
+* :data:`CLAIMS`: numbers quoted in the prose, each with the file it comes from and how
+  it is formatted there; the formatted value must occur in the README (so a re-run that
+  changes a result, or an edit of the README, that leaves them apart fails).
+"""
+
+import math
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+README = os.path.join(ROOT, "README.md")
+ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
+
+
+def _readme() -> str:
+    with open(README, encoding="utf-8") as fh:
+        return fh.read()
+
+
+def _blocks():
+    text = _readme()
+    pat = re.compile(r"<!-- check: pshell (?P<args>[^>]*?) -->\n```[a-z]*\n(?P<body>.*?)```",
+                     re.S)
+    return [(m["args"].split(), m["body"]) for m in pat.finditer(text)]
+
+
+def test_the_readme_has_checked_blocks():
+    assert len(_blocks()) >= 2
+
+
+@pytest.mark.parametrize("args,body", _blocks(), ids=lambda x: " ".join(x)
+                         if isinstance(x, list) else "")
+def test_checked_block_is_what_the_command_prints(args, body):
+    out = subprocess.run([sys.executable, "-m", "pshell", *args], capture_output=True,
+                         text=True, cwd=ROOT, env=ENV, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == body.strip()
+
+
+def _open(path):
+    return xr.open_dataset(os.path.join(ROOT, path))
+
+
+def _at(ds, var, x):
+    dv = ds.dV_over_V0.values
+    return float(ds[var].values[np.argmin(np.abs(dv - x))])
+
+
+def _wall(ds):
+    from pshell.io import total_wall_time
+
+    return total_wall_time(ds.wall_s.values)
+
+
+P4 = "docs/sweeps/phase/points/lam4_slenderness90.nc"
+P025 = "docs/sweeps/phase/points/lam0.25_slenderness90.nc"
+RH30 = "docs/collapse/rh30_level4.nc"
+
+#: (file, function of the open dataset giving the text the README quotes)
+CLAIMS = [
+    (P4, lambda d: f"{d.attrs['n_steps']:,} steps, {d.attrs['n_jumps']} jumps"),
+    (P4, lambda d: f"{d.attrs['stats_factorizations']:,}\n    factorisations "
+                   f"({d.attrs['stats_factorizations'] / d.attrs['n_steps']:.2f} per step), "
+                   f"{_wall(d):,.0f} s"),
+    (P4, lambda d: f"first jump at ΔV/V₀ = {float(d.jump_dV_over_V0[0]):.4f} from "
+                   f"{float(d.jump_pressure_before_over_pci[0]):.3f} p_ci"),
+    (P4, lambda d: f"to {float(d.jump_pressure_after_over_pci[0]):.3f} p_ci"),
+    (P4, lambda d: "p/p_ci = " + ", ".join(f"{_at(d, 'pressure_over_pci', x):.3f}"
+                                           for x in (0.1, 0.3, 0.6, 0.9))),
+    (P4, lambda d: f"contact from {d.attrs['contact_onset_dV_over_V0']:.3f}"),
+    (P4, lambda d: f"gap {np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
+    (P4, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.3f}"),
+    (P025, lambda d: f"{d.attrs['n_steps']:,} steps, {d.attrs['n_jumps']} jumps, "
+                     f"{d.attrs['stats_factorizations']:,} factorisations "
+                     f"({d.attrs['stats_factorizations'] / d.attrs['n_steps']:.2f} per step), "
+                     f"{_wall(d):,.0f} s"),
+    (P025, lambda d: f"jump at {float(d.jump_dV_over_V0[0]):.4f} from "
+                     f"{float(d.jump_pressure_before_over_pci[0]):.3f} p_ci to "
+                     f"{float(d.jump_pressure_after_over_pci[0]):.3f} p_ci"),
+    (P025, lambda d: "p/p_ci = " + ", ".join(f"{_at(d, 'pressure_over_pci', x):.3f}"
+                                             for x in (0.1, 0.3, 0.6))),
+    (P025, lambda d: f"contact from {d.attrs['contact_onset_dV_over_V0']:.3f}"),
+    (P025, lambda d: f"smallest gap {np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
+    (P025, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.4f}"),
+    (RH30, lambda d: f"{d.attrs['n_steps']} volume steps"),
+    (RH30, lambda d: f"{d.attrs['n_jumps']} jumps, {d.attrs['stats_factorizations']:,} "
+                     f"factorisations"),
+    (RH30, lambda d: f"from p = {float(d.jump_pressure_before_over_pci[0]):.5f} p_ci to "
+                     f"{float(d.jump_pressure_after_over_pci[0]):.5f} p_ci"),
+    (RH30, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.4f}"),
+    (RH30, lambda d: f"smallest brute-force gap {np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
+]
+
+
+def _flat(text: str) -> str:
+    return re.sub(r"\s+", " ", text)
+
+
+@pytest.mark.parametrize("k", range(len(CLAIMS)))
+def test_quoted_number_is_the_files(k):
+    path, fmt = CLAIMS[k]
+    with _open(path) as ds:
+        want = fmt(ds)
+    assert _flat(want) in _flat(_readme()), f"{path}: README should quote {want!r}"
+
+
+def test_switching_on_the_sphere_is_the_files():
+    import json
+
+    with open(os.path.join(ROOT, "docs/switching/sphere_level3.json")) as fh:
+        d = json.load(fh)
+    ev = d["event"]
+    text = _flat(_readme())
+    assert f"p = {ev['p_over_pci']:.5f} p_ci, is {ev['multiplicity']}-fold" in text
+    fold = d["explicit_mode_0"]["events"][0]["p_over_pci"]
+    assert f"reaches a fold at {fold:.5f} p_ci" in text
+    assert not math.isnan(fold)
+
+
+def test_contact_stiffness_table_is_the_files():
+    import json
+
+    with open(os.path.join(ROOT, "docs/collapse/contact_convergence_rh50_level4.json")) as fh:
+        rows = json.load(fh)["rows"]
+    text = _readme()
+    assert len(rows) == 7
+    for r in rows:
+        line = (f"| {r['kappa']:.0f} | {r['energy_elastic'] * 1e4:.4f} | "
+                f"{r['energy_contact'] * 1e7:.3f} | {r['pressure_over_pci']:.4f} | "
+                f"{r['min_gap_brute_over_h']:.3f} | {r['contact_area']:.2f} | "
+                f"{r['newton_its']} | {r['n_negative']} |")
+        assert line in text, line
