@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from _results import read_rows, write_rows
+from _results import machine_meta, read_rows, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -65,7 +65,7 @@ def main() -> None:
             print(f"R/h={s:g} level {level}: {len(ds.mode)} modes in {wall:.0f} s; lowest "
                   f"{ds.pressure_over_pci.values.min():.5f} (degree "
                   f"{int(ds.degree.values[0])})", flush=True)
-            write_rows(args.out, rows)
+            write_rows(args.out, rows, machine_meta(ranks=PETSc.COMM_WORLD.getSize()))
     print(table(rows, analytic_spectrum))
 
 

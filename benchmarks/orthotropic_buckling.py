@@ -17,7 +17,7 @@ import os
 import sys
 import time
 
-from _results import read_rows, write_rows
+from _results import machine_meta, read_rows, write_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -72,7 +72,7 @@ def main() -> None:
                   f"p_c/p_stiff={r['p_c_over_pc_stiff']:.4f} local={r['p_local_over_pci']:.4f} "
                   f"{r['first_location']} ({r['first_polar_cap_share']:.2f}) "
                   f"{r['wall_s']:.0f}s", flush=True)
-            write_rows(args.out, rows)
+            write_rows(args.out, rows, machine_meta(ranks=PETSc.COMM_WORLD.getSize()))
     print(table(rows))
     plot(rows, args.figure)
 
