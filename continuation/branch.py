@@ -3,7 +3,7 @@
 A :class:`Branch` keeps the scalars of every converged point (state vectors
 only where needed: the last points and the events), the located events, the
 reason it stopped and solver statistics.  :meth:`Branch.to_dataset` gives the
-xarray Dataset of DESIGN.md section 6 (dims ``step``, ``mode``, ``event``).
+xarray Dataset described in docs/continuation.md (dims ``step``, ``mode``, ``event``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The README's numbers against the result files they quote.
+"""The numbers of the README and docs/*.md against the result files they quote.
 
 Two kinds of check:
 
@@ -8,8 +8,11 @@ Two kinds of check:
 * :data:`CLAIMS`: numbers quoted in the prose, each with the file it comes from and how
   it is formatted there; the formatted value must occur in the README (so a re-run that
   changes a result, or an edit of the README, that leaves them apart fails).
+
+"The README" is README.md followed by every docs/*.md: the numbers may sit on either.
 """
 
+import glob
 import math
 import os
 import re
@@ -26,8 +29,12 @@ ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 
 
 def _readme() -> str:
-    with open(README, encoding="utf-8") as fh:
-        return fh.read()
+    """README.md and docs/*.md (sorted), concatenated."""
+    texts = []
+    for path in [README, *sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))]:
+        with open(path, encoding="utf-8") as fh:
+            texts.append(fh.read())
+    return "\n\n".join(texts)
 
 
 def _blocks():
