@@ -4,7 +4,12 @@ buckle | info | demo``.
 Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
 ``pshell: error: ...`` (printed by rank 0 only), exit code 2, no traceback
-and no output file; a failed solve exits with code 3.
+and no output file; a failed solve exits with code 3.  PETSc options are checked
+before any work (:func:`pshell.options.check_petsc_options`): one that PETSc rejects,
+or one under pshell's prefixes (``-pshell_``, ``-cont_``, ``-stab_``, ``-path_``)
+that the command's solvers do not read, is bad input; any other option left
+unused is reported by a warning at the end (as ``-options_left`` would).
+The bad inputs and their messages are listed in docs/bad_inputs.md.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import math
 import os
 import sys
 
-from pshell.errors import InputError
+from pshell.errors import InputError, SolveError
 from pshell.options import EIGENSOLVERS
 
 EXIT_INPUT, EXIT_SOLVE = 2, 3
@@ -225,33 +230,72 @@ def _check_output(path: str, ext: str) -> None:
 
 
 def _output_problem(path: str, ext: str) -> str | None:
+    """Why ``path`` cannot be written (None: it can).
+
+    Permissions are not enough to tell (root may write anywhere ``os.access`` says,
+    but not in /proc): the folder is created and a probe file written in it, as the
+    atomic writers of :mod:`pshell.io` will, and both are removed again.
+    """
+    import tempfile
+
     if not path.endswith(ext):
         return f"output file {path!r} must end in {ext}"
     if os.path.isdir(path):
         return f"output file {path!r} is a directory"
     folder = os.path.dirname(os.path.abspath(path))
+    made = []
     probe = folder
-    while not os.path.exists(probe):
+    while not os.path.lexists(probe):
+        made.append(probe)
         probe = os.path.dirname(probe)
     if not os.path.isdir(probe):
         return f"output folder {folder!r} cannot be created ({probe!r} is not a directory)"
-    if not os.access(probe, os.W_OK | os.X_OK):
-        return f"output folder {folder!r} is not writable"
+    try:
+        try:
+            for sub in reversed(made):
+                os.mkdir(sub)
+        except OSError as exc:
+            return f"output folder {folder!r} cannot be created ({exc.strerror or exc})"
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-probe-", suffix=ext, dir=folder)
+            os.close(fd)
+            os.unlink(tmp)
+        except OSError as exc:
+            return (f"output file {path!r} cannot be written in {folder!r} "
+                    f"({exc.strerror or exc})")
+    finally:
+        for sub in made:
+            try:
+                os.rmdir(sub)
+            except OSError:
+                pass
     return None
+
+
+def _check_petsc(args, job: str | None) -> None:
+    """The PETSc options of the command line, checked for ``job`` (before any work)."""
+    from pshell.options import check_petsc_options
+
+    check_petsc_options(job, getattr(args, "petsc_args", []), args.command)
+
+
+#: commands whose PETSc solvers are those of a job (the others run none)
+SOLVER_COMMANDS = ("solve", "buckle", "run", "sweep", "demo")
 
 
 def cmd_solve(args) -> int:
     from petsc4py import PETSc
 
-    from pshell.jobs.static import LoadOptions, run_static
-
     output, shape = _output_paths(args)
     rule = args.poisson_rule or ("volume" if args.volume_fraction is not None else "pressure")
     shell, mesh, imp = _model_options(args, rule)
+    from pshell.jobs.static import LoadOptions, run_static
+
     pressure = args.pressure
     if args.pressure_ratio is not None:
         pressure = args.pressure_ratio * shell.material.p_classical(shell.slenderness)
     load = LoadOptions(pressure=pressure, dV_over_V0=args.volume_fraction)
+    _check_petsc(args, "solve")
     ds, shape_data = run_static(shell, mesh, imp, load, PETSc.COMM_WORLD, shape_path=shape)
     if ds is not None:
         from pshell.io import write_results
@@ -275,14 +319,15 @@ def _model_options(args, rule: str):
 def cmd_buckle(args) -> int:
     from petsc4py import PETSc
 
-    from pshell.jobs.buckle import format_buckle, run_buckle
-
     output, shape = _output_paths(args)
     if not 1 <= args.nev <= 2000:
         raise InputError(f"--nev must be in 1..2000, got {args.nev}")
     if not 0 <= args.cluster_tol < 0.1:
         raise InputError(f"--cluster-tol must be in [0, 0.1), got {args.cluster_tol}")
     shell, mesh, imp = _model_options(args, args.poisson_rule or "pressure")
+    _check_petsc(args, "buckle")
+    from pshell.jobs.buckle import format_buckle, run_buckle
+
     ds, shape_data = run_buckle(shell, mesh, imp, args.nev, PETSc.COMM_WORLD,
                                 cluster_tol=args.cluster_tol, method=args.eigensolver)
     if ds is not None:
@@ -297,13 +342,16 @@ def cmd_run(args) -> int:
     from petsc4py import PETSc
 
     from pshell.config import load_config
-    from pshell.jobs.checkpoint import checkpoint_path
-    from pshell.jobs.checkpoint import remove as remove_checkpoint
-    from pshell.jobs.run import format_run, run_continuation
 
     cfg = load_config(args.config, args.set)
     output = args.output or os.path.splitext(args.config)[0] + ".nc"
     _check_output(output, ".nc")
+    _check_petsc(args, "collapse" if cfg.control == "collapse" else "continuation")
+    # the jobs (and their compiled kernels) only once the input is known to be good
+    from pshell.jobs.checkpoint import checkpoint_path
+    from pshell.jobs.checkpoint import remove as remove_checkpoint
+    from pshell.jobs.run import format_run, run_continuation
+
     if cfg.control == "collapse":
         return _run_collapse(cfg, output, args)
     ckpt = checkpoint_path(output)
@@ -331,13 +379,15 @@ def _run_collapse(cfg, output: str, args) -> int:
     from pshell.jobs.collapse import format_collapse, run_collapse
 
     bar = None
-    if not args.no_progress and _rank() == 0:
-        from tqdm import tqdm
-
-        bar = tqdm(total=round(cfg.collapse.target * 1000), unit="‰ dV/V0", file=sys.stderr,
-                   dynamic_ncols=True)
+    show = not args.no_progress and _rank() == 0
 
     def progress(row, n_jumps):
+        nonlocal bar
+        if show and bar is None:  # made at the first step: nothing shows before the solve
+            from tqdm import tqdm
+
+            bar = tqdm(total=round(cfg.collapse.target * 1000), unit="‰ dV/V0",
+                       file=sys.stderr, dynamic_ncols=True)
         if bar is not None:
             bar.n = min(round(row["dV_over_V0"] * 1000), bar.total)
             bar.set_postfix_str(f"dV/V0={row['dV_over_V0']:.4f} p/p_ci="
@@ -387,13 +437,16 @@ class _Progress:
     """Progress bar on rank 0: steps done, parameter, stability index, events."""
 
     def __init__(self, cfg):
-        from tqdm import tqdm
-
         self.p_ci = cfg.shell.material.p_classical(cfg.shell.slenderness)
-        self.bar = tqdm(total=cfg.continuation.max_steps, unit="step", file=sys.stderr,
-                        disable=_rank() != 0, dynamic_ncols=True)
+        self.total = cfg.continuation.max_steps
+        self.bar = None  # made at the first point: nothing shows before the solve
 
     def __call__(self, point, branch) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, unit="step", file=sys.stderr,
+                            disable=_rank() != 0, dynamic_ncols=True)
         steps = sum(1 for p in branch.points if not p.is_event) - 1
         self.bar.n = steps
         self.bar.set_postfix_str(f"p/p_ci={point.observed['pressure'] / self.p_ci:.5f} "
@@ -403,7 +456,8 @@ class _Progress:
         self.bar.refresh()
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def cmd_energy(args) -> int:
@@ -427,8 +481,7 @@ def cmd_energy(args) -> int:
     for f, ds in zip(args.files, datasets, strict=True):
         if not sweeps and ds.attrs.get("control") != "collapse":
             raise InputError(f"{f!r} is not a collapse run (load.control = \"collapse\")")
-    if _rank() == 0:
-        plot_energy_scaling(datasets, args.output)
+    _on_root(plot_energy_scaling, datasets, args.output)
     _say(f"wrote {args.output}")
     return 0
 
@@ -447,8 +500,7 @@ def cmd_phase(args) -> int:
     from pshell.plots.phase import plot_phase
 
     ds = _collapse_grid(args)
-    if _rank() == 0:
-        plot_phase(ds, args.output)
+    _on_root(plot_phase, ds, args.output)
     _say(f"wrote {args.output}")
     return 0
 
@@ -457,8 +509,7 @@ def cmd_gallery(args) -> int:
     from pshell.plots.phase import plot_gallery
 
     ds = _collapse_grid(args)
-    if _rank() == 0:
-        plot_gallery(ds, args.output, os.path.dirname(os.path.abspath(args.file)))
+    _on_root(plot_gallery, ds, args.output, os.path.dirname(os.path.abspath(args.file)))
     _say(f"wrote {args.output}")
     return 0
 
@@ -477,8 +528,7 @@ def cmd_diagram(args) -> int:
             if br.attrs.get("control") != "volume" or "n_negative" not in br:
                 raise InputError(f"{f!r} is not a volume-control run of pshell run "
                                  f"(--branch wants an equilibrium branch in dV/V0)")
-        if _rank() == 0:
-            plot_collapse(ds, args.output, branches=branches, dV_max=args.dV_max)
+        _on_root(plot_collapse, ds, args.output, branches=branches, dV_max=args.dV_max)
         _say(f"wrote {args.output}")
         return 0
     if args.branch:
@@ -487,10 +537,26 @@ def cmd_diagram(args) -> int:
         raise InputError(f"{args.file!r} is not a run Dataset (written by pshell run)")
     args.x = args.x or default_x(ds)
     check_axes(ds, args.x, args.y)  # on every rank: only rank 0 draws
-    if _rank() == 0:
-        plot_diagram(ds, args.output, x=args.x, y=args.y)
+    _on_root(plot_diagram, ds, args.output, x=args.x, y=args.y)
     _say(f"wrote {args.output}")
     return 0
+
+
+def _on_root(fn, *args, **kw):
+    """``fn(*args, **kw)`` on rank 0 (None elsewhere); an InputError there is raised
+    on every rank, so that all of them stop with exit code 2."""
+    from mpi4py import MPI
+
+    out, err = None, None
+    if MPI.COMM_WORLD.rank == 0:
+        try:
+            out = fn(*args, **kw)
+        except InputError as exc:
+            err = str(exc)
+    err = MPI.COMM_WORLD.bcast(err, root=0)
+    if err is not None:
+        raise InputError(err)
+    return out
 
 
 def _check_figure(path: str) -> None:
@@ -501,14 +567,23 @@ def _check_figure(path: str) -> None:
 
 
 def _load(path: str):
+    if not os.path.isfile(path):
+        raise InputError(f"file {path!r} does not exist" if not os.path.isdir(path)
+                         else f"{path!r} is a directory, not a netCDF file")
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(8)
+    except OSError as exc:
+        raise InputError(f"file {path!r} cannot be read ({exc.strerror})") from None
+    if not (magic[:3] == b"CDF" or magic == b"\x89HDF\r\n\x1a\n"):
+        raise InputError(f"{path!r} is not a netCDF file (a Dataset written by pshell)")
     import xarray as xr
 
-    if not os.path.isfile(path):
-        raise InputError(f"file {path!r} does not exist")
     try:
         return xr.load_dataset(path)
     except Exception as exc:
-        raise InputError(f"{path!r} is not a readable netCDF file ({exc})") from None
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise InputError(f"{path!r} is not a readable netCDF file ({first})") from None
 
 
 def format_solve(ds) -> str:
@@ -533,14 +608,18 @@ def cmd_sweep(args) -> int:
     from pshell.sweeps.run import run_sweep
     from pshell.sweeps.spec import load_sweep, parse_part
 
+    if not os.path.isfile(args.spec):
+        raise InputError(f"sweep spec {args.spec!r} does not exist")
     spec = load_sweep(args.spec)
     part = parse_part(args.part)
     out = args.out or spec.default_out()
+    kind = "collapse" if spec.points[0].config.control == "collapse" else "continuation"
+    _check_petsc(args, None if args.merge_only else kind)
     if args.merge_only:
-        if _rank() == 0:
-            if not os.path.isdir(out):
-                raise InputError(f"output folder {out!r} does not exist")
-            ds = write_merged(spec, out)
+        if not os.path.isdir(out):
+            raise InputError(f"output folder {out!r} does not exist")
+        ds = _on_root(write_merged, spec, out)
+        if ds is not None:
             _say(format_sweep(ds))
         _say(f"wrote {os.path.join(out, 'sweep.nc')}")
         return 0
@@ -619,16 +698,15 @@ def cmd_plot_pc(args) -> int:
     except ValueError as exc:
         raise InputError(str(exc).splitlines()[0]) from None
     ds = select(ds, args.sel)
-    if _rank() == 0:
-        plot_pc(ds, args.output)
+    _on_root(plot_pc, ds, args.output)
     _say(f"wrote {args.output}")
     return 0
 
 
 def cmd_info(args) -> int:
+    ds = _load(args.file)
     from pshell.sweeps.merge import format_sweep, is_sweep
 
-    ds = _load(args.file)
     if is_sweep(ds):
         _say(format_sweep(ds))
     elif ds.attrs.get("control") == "collapse":
@@ -645,14 +723,18 @@ def cmd_info(args) -> int:
         from pshell.jobs.buckle import format_buckle
 
         _say(format_buckle(ds))
-    else:
+    elif "pshell_version" in ds.attrs:
         _say(str(ds))
+    else:
+        raise InputError(f"{args.file!r} is not a result of pshell (a Dataset of pshell "
+                         f"solve, buckle, run or sweep)")
     return 0
 
 
 def cmd_demo(args) -> int:
     from pshell.demo import run_demo
 
+    _check_petsc(args, "continuation")
     run_demo(level=args.level, out=args.out, say=_say)
     return 0
 
@@ -681,19 +763,32 @@ def main(argv: list[str] | None = None) -> int:
                             format="%(name)s: %(message)s")
     else:
         logging.disable(logging.CRITICAL)  # one reporter: warnings come from rank 0 only
-    from pshell.jobs.static import SolveError
-
+    args.petsc_args = petsc_args
     try:
-        return int(args.func(args) or 0)
+        if args.command not in SOLVER_COMMANDS:
+            _check_petsc(args, None)
+        rc = int(args.func(args) or 0)
     except InputError as err:
         _say(f"pshell: error: {err}", file=sys.stderr)
         return EXIT_INPUT
     except SolveError as err:
         _say(f"pshell: solve failed: {err}", file=sys.stderr)
-        return EXIT_SOLVE
+        rc = EXIT_SOLVE
     except OSError as err:
         print(f"pshell: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
         return EXIT_INPUT
+    _warn_left(petsc_args)
+    return rc
+
+
+def _warn_left(petsc_args: list[str]) -> None:
+    """One warning line for the PETSc options that nothing read (``-options_left``)."""
+    from pshell.options import left_options
+
+    left = left_options(petsc_args)
+    if left:
+        _say(f"pshell: warning: PETSc option{'s' if len(left) > 1 else ''} "
+             f"{', '.join('-' + n for n in left)} never used", file=sys.stderr)
 
 
 def entry() -> None:

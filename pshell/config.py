@@ -26,8 +26,10 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                                              |p| / p_ci exceeds it
                      max_dV_over_V0 = 0.2    volume control: stop when |dV/V0|
                                              exceeds it
-                     target = ""             stop when this per-step variable
-                     target_value = nan      (e.g. "dV_over_V0") crosses the value
+                     target = ""             stop when this observable crosses
+                     target_value = nan      the value: one of pshell.problems.
+                                             controls.OBSERVABLES (e.g. "dV_over_V0",
+                                             "pressure", "w_min")
                      checkpoint_interval = 120.0   seconds between the checkpoints
                                              of pshell run (0: at every step;
                                              pshell.jobs.run); not in the config
@@ -66,6 +68,7 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      contact_exclusion = 4.0, contact_margin = 0.5
                                              (pshell.options.ContactOptions)
                      save_at = [0.1, 0.3, 0.6, 0.9]   dV/V0 of the saved shapes
+                                             (increasing, in (0, target])
                      checkpoint_interval = 120.0   seconds between checkpoints
                      max_steps = 5000        accepted volume steps at most
                      gap_check_every = 1     brute-force gap check every n steps
@@ -128,6 +131,9 @@ UNHASHED = {("continuation", "checkpoint_interval")}
 LATER_KEYS = {("continuation", "eig_step_factor"): 2.0}
 
 SHAPES = ("events", "all", "none")
+#: documented ranges of the shell (module docstring): R/h and the degree of orthotropy
+SLENDERNESS_RANGE = (5.0, 10000.0)
+LAM_RANGE = (0.01, 100.0)
 CONTROLS = ("pressure", "volume", "collapse")
 
 
@@ -148,36 +154,46 @@ class RunConfig:
     checkpoint_interval: float = 120.0  # seconds between checkpoints of pshell run
 
 
+def _show(value) -> str:
+    """A value as TOML spells it (``true``, not ``True``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_show(v) for v in value) + "]"
+    return repr(value)
+
+
 def _typed(section: str, key: str, value, default):
     """``value`` checked against the type of ``default``."""
     where = f"{section}.{key}"
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise InputError(f"{where} must be true or false, got {value!r}")
+            raise InputError(f"{where} must be true or false, got {_show(value)}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"{where} must be an integer, got {value!r}")
+            raise InputError(f"{where} must be an integer, got {_show(value)}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"{where} must be a number, got {value!r}")
+            raise InputError(f"{where} must be a number, got {_show(value)}")
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise InputError(f"{where} must be a string, got {value!r}")
+            raise InputError(f"{where} must be a string, got {_show(value)}")
         return value
     if isinstance(default, tuple):  # a list of any length
         if (not isinstance(value, list) or not value
                 or not all(isinstance(v, int | float) and not isinstance(v, bool)
                            for v in value)):
-            raise InputError(f"{where} must be a non-empty list of numbers, got {value!r}")
+            raise InputError(f"{where} must be a non-empty list of numbers, got {_show(value)}")
         return [float(v) for v in value]
     if isinstance(default, list):
         if (not isinstance(value, list) or len(value) != len(default)
                 or not all(isinstance(v, int | float) and not isinstance(v, bool)
                            for v in value)):
-            raise InputError(f"{where} must be a list of {len(default)} numbers, got {value!r}")
+            raise InputError(f"{where} must be a list of {len(default)} numbers, "
+                             f"got {_show(value)}")
         return [float(v) for v in value]
     raise AssertionError(where)
 
@@ -254,6 +270,11 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
                                        "continuation"))
     if load["control"] not in CONTROLS:
         raise InputError(f"load.control must be one of {CONTROLS}, got {load['control']!r}")
+    for key, (low, high), what in (("slenderness", SLENDERNESS_RANGE, "R/h"),
+                                   ("lam", LAM_RANGE, "E_z/E_m")):
+        if not (math.isfinite(s[key]) and low <= s[key] <= high):
+            raise InputError(f"shell.{key} ({what}) must be in [{low:g}, {high:g}], "
+                             f"got {s[key]:g}")
     rule = s["poisson_rule"]
     if rule == "auto":
         rule = "pressure" if load["control"] == "pressure" else "volume"
@@ -266,6 +287,9 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
     path = m["path"]
     if path and not os.path.isabs(path):
         path = os.path.join(base_dir, path)
+    if m["kind"] == "file" and path and not os.path.isfile(path):
+        raise InputError(f"mesh file {path!r} does not exist (mesh.path, relative to the "
+                         f"config file)")
     mesh = MeshOptions(kind=m["kind"], level=m["level"], size=m["size"], axes=tuple(m["axes"]),
                        path=path, quadrature=m["quadrature"])
     imp = ImperfectionOptions(sigma=i["sigma"], seed=i["seed"])
@@ -281,6 +305,7 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
     if t["output"]["shapes"] not in SHAPES:
         raise InputError(f"output.shapes must be one of {SHAPES}, got "
                          f"{t['output']['shapes']!r}")
+    _check_target(c)
     try:
         cont = ContinuationOptions(**{k: c[k] for k in CONT_FIELDS},
                                    target_name=c["target"], target_value=c["target_value"])
@@ -291,6 +316,19 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
                      max_pressure_ratio=c["max_pressure_ratio"],
                      max_dV_over_V0=c["max_dV_over_V0"], shapes=t["output"]["shapes"],
                      table=t, checkpoint_interval=c["checkpoint_interval"])
+
+
+def _check_target(c: dict) -> None:
+    """``continuation.target`` must name an observable of the shell problems."""
+    if c["target"]:
+        from pshell.problems.controls import OBSERVABLES
+
+        if c["target"] not in OBSERVABLES:
+            raise InputError(f"continuation.target must be one of "
+                             f"{', '.join(OBSERVABLES)}, got {c['target']!r}")
+    if not c["target"] and not math.isnan(c["target_value"]):
+        raise InputError(f"continuation.target_value = {c['target_value']:g} needs "
+                         f"continuation.target (the observable that stops the run)")
 
 
 @dataclass(frozen=True)
@@ -310,7 +348,9 @@ def collapse_config(c: dict) -> CollapseConfig:
     """Validate the ``[collapse]`` keys (raises InputError)."""
     if not (isinstance(c["target"], float) and 0.0 < c["target"] <= 0.99):
         raise InputError(f"collapse.target must be in (0, 0.99], got {c['target']!r}")
-    save = tuple(sorted(set(c["save_at"])))
+    save = tuple(c["save_at"])
+    if any(b <= a for a, b in zip(save, save[1:], strict=False)):
+        raise InputError(f"collapse.save_at must be increasing, got {_show(list(save))}")
     if any(not 0.0 < v <= c["target"] for v in save):
         raise InputError(f"collapse.save_at values must be in (0, target = {c['target']:g}], "
                          f"got {list(c['save_at'])!r}")

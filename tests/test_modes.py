@@ -35,3 +35,19 @@ def test_location_labels():
     spread = np.cos(3 * np.arctan2(d[:, 1], d[:, 0]))
     spec, n2, cap = degree_spectrum(d, w, np.stack([polar_field, band, spread], 1), l_max=8)
     assert list(classify(spec, n2, cap)[2]) == ["polar cap", "equatorial band", "spread"]
+
+
+def test_location_follows_the_polar_axis():
+    # a mode concentrated at the x-poles is a polar-cap mode about the x axis, and an
+    # equatorial-band mode about z (where the x-poles lie on the equator)
+    d, w = _samples()
+    x_cap = np.exp(-((1 - np.abs(d[:, 0])) / 0.05))
+    z_cap = np.exp(-((1 - np.abs(d[:, 2])) / 0.05))
+    fields = np.stack([x_cap, z_cap], 1)
+    spec, n2, cap = degree_spectrum(d, w, fields, l_max=8, axis=(1.0, 0.0, 0.0))
+    assert list(classify(spec, n2, cap)[2]) == ["polar cap", "equatorial band"]
+    spec_z, n2_z, cap_z = degree_spectrum(d, w, fields, l_max=8)
+    assert list(classify(spec_z, n2_z, cap_z)[2]) == ["equatorial band", "polar cap"]
+    assert np.allclose(spec, spec_z)  # the degrees do not depend on the axis
+    # an axis need not be a unit vector
+    assert np.allclose(degree_spectrum(d, w, fields, l_max=8, axis=(3.0, 0.0, 0.0))[2], cap)

@@ -10,7 +10,8 @@ The degree of a mode is the ``l`` with the largest ``E_l = sum_m c_lm^2``;
 its *fraction* is ``E_l / sum_k w_k f_k^2``, the share of the mode it explains.
 
 Where a mode lives is read from the share of ``f^2`` in the two polar caps
-(polar angle below 45 degrees or above 135 degrees, 29.3 % of the area):
+(angle to the polar axis, the shell's ``polar_axis``, below 45 degrees or above
+135 degrees, 29.3 % of the area):
 above 0.6 "polar cap", below 0.1 "equatorial band", otherwise "spread".
 Works on distributed samples (each rank passes its own points).
 """
@@ -26,7 +27,7 @@ CAP_COS = np.cos(np.pi / 4)
 
 
 def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndarray,
-                    l_max: int, comm=None, chunk: int = 4000):
+                    l_max: int, comm=None, chunk: int = 4000, axis=(0.0, 0.0, 1.0)):
     """Energy per degree of several fields.
 
     Parameters
@@ -42,6 +43,9 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
         Highest degree.
     comm
         mpi4py communicator to sum over (None: serial).
+    axis : (3,)
+        The polar axis of the caps (the shell's ``polar_axis``; need not be a unit
+        vector).  The energies per degree do not depend on it.
 
     Returns
     -------
@@ -68,7 +72,9 @@ def degree_spectrum(directions: np.ndarray, weights: np.ndarray, fields: np.ndar
             Y[:, col] = y
         coef += wf.T @ Y
     norm2 = (weights[:, None] * fields**2).sum(axis=0)
-    cap = np.abs(directions[:, 2]) > CAP_COS
+    ax = np.asarray(axis, dtype=float)
+    ax = ax / np.linalg.norm(ax)
+    cap = np.abs(directions @ ax) > CAP_COS
     cap2 = (weights[cap, None] * fields[cap] ** 2).sum(axis=0)
     if comm is not None and comm.size > 1:
         coef = comm.allreduce(coef, op=MPI.SUM)

@@ -42,7 +42,8 @@ def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
     res = linear_buckling(problem, nev, p_ci, cluster_tol=cluster_tol, method=method)
     l_max = int(2.2 * critical_degree(shell.slenderness, mat.nu_eff)) + 4
     dirs, dA, fields = mode_radial_fields(model, problem, res.modes)
-    spec, norm2, cap = degree_spectrum(dirs, dA, fields, l_max, comm.tompi4py())
+    spec, norm2, cap = degree_spectrum(dirs, dA, fields, l_max, comm.tompi4py(),
+                                       axis=shell.axis)
     degree, fraction, where = classify(spec, norm2, cap)
     shapes = []
     for v in res.modes:
@@ -64,7 +65,8 @@ def run_buckle(shell: ShellOptions, mesh: MeshOptions, imperfection: Imperfectio
     ds["degree_fraction"].attrs["long_name"] = (
         "share of the radial displacement explained by spherical harmonics of that degree")
     ds["polar_cap_share"].attrs["long_name"] = (
-        "share of the radial displacement squared in the polar caps (theta < 45 or > 135 deg)")
+        "share of the radial displacement squared in the polar caps (angle to the polar "
+        "axis < 45 or > 135 deg)")
     attrs = {f"shell_{k}": v for k, v in asdict(shell).items() if k != "material"}
     attrs.update({f"mesh_{k}": v for k, v in asdict(mesh).items()})
     attrs.update({f"imperfection_{k}": v for k, v in asdict(imperfection).items()})

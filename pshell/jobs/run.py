@@ -3,7 +3,7 @@
 Pressure control starts from the unloaded sphere at ``p = 0`` and raises the
 external pressure; volume control starts from ``V = V0`` and removes fluid
 (the pressure is then an unknown).  Collective over the communicator; the
-Dataset of DESIGN.md section 6 and the shapes are returned on rank 0.
+Dataset (docs/continuation.md) and the shapes are returned on rank 0.
 
 Per-step variables: the continuation parameter (``pressure`` or ``volume``)
 and ``arclength``; ``pressure``, ``pressure_over_pci``, ``volume``,
@@ -153,7 +153,8 @@ def _event_modes(model, problem, branch, cfg):
         mult = max(ev.multiplicity, 1)
         modes = ev.modes[:mult]
         dirs, dA, fields = mode_radial_fields(model, problem, modes)
-        spec, norm2, cap = degree_spectrum(dirs, dA, fields, l_max, model.comm.tompi4py())
+        spec, norm2, cap = degree_spectrum(dirs, dA, fields, l_max, model.comm.tompi4py(),
+                                           axis=cfg.shell.axis)
         degree, fraction, where = classify(spec, norm2, cap)
         out["degree"].append(int(degree[0]))
         out["fraction"].append(float(fraction[0]))

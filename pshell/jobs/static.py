@@ -14,17 +14,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from petsc4py import PETSc
 
-from pshell.errors import InputError
+from pshell.errors import InputError, SolveError
 from pshell.options import ImperfectionOptions, MeshOptions, ShellOptions
 from pshell.problems.controls import PressureControl, VolumeControl
 from pshell.problems.solve import solve_static
 from pshell.shell.model import build_model, limit_points
 
 log = logging.getLogger(__name__)
-
-
-class SolveError(RuntimeError):
-    """Newton did not converge."""
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,11 @@ from pshell.shell.model import ShellModel, radial_displacement
 
 N_RIGID = 6
 
+#: the keys of :meth:`_ShellProblem.observe` (both controls): what a continuation can be
+#: stopped on (``continuation.target``, checked by :mod:`pshell.config`)
+OBSERVABLES = ("pressure", "volume", "dV_over_V0", "energy_membrane", "energy_bending",
+               "w_mean", "w_min", "w_max", "rigid_multiplier_norm")
+
 
 class _ShellProblem:
     """Common part: assembler, rigid-body constraints, diagnostics."""
@@ -179,7 +184,7 @@ class _ShellProblem:
                 arr[sl.stop + N_RIGID + k] = v
 
     def observe(self, w: PETSc.Vec, mu: float) -> dict[str, float]:
-        """Scalar diagnostics of state ``w`` at parameter ``mu``."""
+        """Scalar diagnostics of state ``w`` at parameter ``mu`` (keys: :data:`OBSERVABLES`)."""
         u_local, _f, _g, um, ub, vol = self._terms(w)
         p = self.pressure(w, mu)
         out = {"pressure": p, "volume": vol, "dV_over_V0": (self.V0 - vol) / self.V0,
