@@ -150,3 +150,16 @@ def test_contact_stiffness_table_is_the_files():
                 f"{r['min_gap_brute_over_h']:.3f} | {r['contact_area']:.2f} | "
                 f"{r['newton_its']} | {r['n_negative']} |")
         assert line in text, line
+
+
+def test_slenderness_exponents_are_the_files():
+    import json
+
+    with open(os.path.join(ROOT, "docs/sweeps/pc_exponents.json")) as fh:
+        fits = json.load(fh)["fits"]
+    text = _readme()
+    for lam, r in fits.items():
+        row = (f"| {lam} | {r['n']:.4f} ± {r['n_stderr']:.4f} | "
+               + ", ".join(f"{x:g}" for x in r["slenderness"]) + " |")
+        assert row in text, row
+    assert f"({fits['1']['n']:.4f} ± {fits['1']['n_stderr']:.4f} at λ = 1)" in _flat(text)
