@@ -570,12 +570,7 @@ class Continuation:
                 v.getArray()[:] = self.tracker.block[:, j]
                 block.append(nat(v))
             v.destroy()
-        now = self._counters()
-        stats = {k: now[k] - self._counters0.get(k, 0) + self.branch.stats.get(k, 0)
-                 for k in now}
-        stats["wall_time_s"] = (time.perf_counter() - self._t0
-                                + self.branch.stats.get("wall_time_s", 0.0))
-        stats["resumed"] = self.branch.stats.get("resumed", 0)
+        stats = self._stats_so_far(br)
         # the tracker's call count seeds its random block after a reset (a monitor repair)
         calls = self.tracker._calls if self.tracker is not None else 0
         return {"parameter_name": br.parameter_name, "points": points, "events": events,
@@ -645,17 +640,19 @@ class Continuation:
         self._last = self._before = None
         self._steps = 0
 
-    def _close(self, branch: Branch) -> Branch:
-        now = self._counters()
-        stats = {k: now[k] - self._counters0.get(k, 0) for k in now}
-        carried = branch.stats if branch.stats.get("resumed") else {}
-        for k, v in carried.items():
-            if k in stats:
-                stats[k] += v
+    def _stats_so_far(self, branch: Branch) -> dict:
+        """The branch's statistics until now: this session's counters since
+        :meth:`_begin`, plus those of the sessions before a resume (which
+        ``branch.stats`` holds until the branch is closed; empty otherwise)."""
+        now, carried = self._counters(), branch.stats
+        stats = {k: now[k] - self._counters0.get(k, 0) + carried.get(k, 0) for k in now}
         stats["wall_time_s"] = time.perf_counter() - self._t0 + carried.get("wall_time_s", 0.0)
-        if carried:
+        if "resumed" in carried:
             stats["resumed"] = carried["resumed"]
-        branch.stats = stats
+        return stats
+
+    def _close(self, branch: Branch) -> Branch:
+        branch.stats = self._stats_so_far(branch)
         log.info("continuation stopped: %s", branch.stop_message)
         return branch
 

@@ -21,7 +21,7 @@ import os
 import sys
 
 from pshell.errors import InputError, SolveError
-from pshell.options import EIGENSOLVERS
+from pshell.options import EIGENSOLVERS, is_number
 
 EXIT_INPUT, EXIT_SOLVE = 2, 3
 
@@ -43,14 +43,6 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_INPUT)
 
 
-def _is_number(tok: str) -> bool:
-    try:
-        float(tok)
-    except ValueError:
-        return False
-    return True
-
-
 def split_petsc_args(argv: list[str], known_short: set[str]) -> tuple[list[str], list[str]]:
     """Separate PETSc options (single dash, not ours) and their values."""
     ours, petsc = [], []
@@ -58,9 +50,9 @@ def split_petsc_args(argv: list[str], known_short: set[str]) -> tuple[list[str],
     while i < len(argv):
         tok = argv[i]
         if (tok.startswith("-") and not tok.startswith("--") and len(tok) > 2
-                and not _is_number(tok) and tok not in known_short):
+                and not is_number(tok) and tok not in known_short):
             petsc.append(tok)
-            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _is_number(argv[i + 1])):
+            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or is_number(argv[i + 1])):
                 petsc.append(argv[i + 1])
                 i += 1
         else:

@@ -202,14 +202,15 @@ def petsc_option_names(petsc_args: list[str]) -> list[tuple[str, str | None]]:
     """``(name, value)`` of the options in a PETSc argument list (names without the dash)."""
     out: list[tuple[str, str | None]] = []
     for tok in petsc_args:
-        if tok.startswith("-") and len(tok) > 1 and not _is_number(tok):
+        if tok.startswith("-") and len(tok) > 1 and not is_number(tok):
             out.append((tok.lstrip("-"), None))
         elif out and out[-1][1] is None:
             out[-1] = (out[-1][0], tok)
     return out
 
 
-def _is_number(tok: str) -> bool:
+def is_number(tok: str) -> bool:
+    """Whether a command-line token is a number (a value, not an option: ``-1e-3``)."""
     try:
         float(tok)
     except ValueError:
