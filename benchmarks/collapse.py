@@ -11,7 +11,10 @@ step and against the floor) and writes ``benchmarks/results/collapse.json``
 Usage::
 
     mpiexec -n 2 python benchmarks/collapse.py [--levels 5 6] [--slenderness 110]
-        [--target 0.9]
+        [--target 0.9] [--corrector newton_krylov chord]
+
+Each corrector (``collapse.corrector``) runs in turn at every level; a row is kept per
+(level, R/h, target, corrector, ranks).
 """
 
 from __future__ import annotations
@@ -42,27 +45,38 @@ def main() -> None:
     ap.add_argument("--levels", type=int, nargs="+", default=[5, 6])
     ap.add_argument("--slenderness", type=float, default=110.0)
     ap.add_argument("--target", type=float, default=0.9)
+    ap.add_argument("--corrector", nargs="+", default=["newton_krylov"],
+                    choices=["newton_krylov", "chord"])
     ap.add_argument("--out", default=os.path.join(HERE, "results", "collapse.json"))
     args = ap.parse_args()
     mpi = MPI.COMM_WORLD
-    rows = [r for r in read_rows(args.out) if r["level"] not in args.levels
-            or r["slenderness"] != args.slenderness or r["target"] != args.target]
-    head = (f"{'level':>5} {'dofs':>7} {'ranks':>5} {'R/h':>5} {'target':>6} {'wall s':>8} "
-            f"{'steps':>5} {'jumps':>5} {'Newton':>6} {'factor':>6} {'fact/step':>9} "
+
+    def key(r):
+        return (r["level"], r["slenderness"], r["target"], r.get("corrector", "chord"),
+                r["ranks"])
+
+    done = {(lv, args.slenderness, args.target, c, mpi.size)
+            for lv in args.levels for c in args.corrector}
+    rows = [r for r in read_rows(args.out) if key(r) not in done]
+    head = (f"{'corrector':>13} {'level':>5} {'dofs':>7} {'ranks':>5} {'R/h':>5} "
+            f"{'target':>6} {'wall s':>8} {'steps':>5} {'jumps':>5} {'Newton':>6} "
+            f"{'factor':>6} {'fact/step':>9} "
             f"{'t_fact s':>8} {'wall/fact':>9} {'reached':>7}")
     if mpi.rank == 0:
         print(head, flush=True)
-    for level in args.levels:
+    for level, corrector in [(lv, c) for lv in args.levels for c in args.corrector]:
         cfg = load_config(os.path.join(ROOT, "examples", "collapse.toml"), [
             f"mesh.level={level}", f"shell.slenderness={args.slenderness}",
-            f"collapse.target={args.target}", f"collapse.save_at=[{args.target}]"])
-        out = os.path.join(HERE, "results", f"collapse_level{level}.nc")
+            f"collapse.target={args.target}", f"collapse.save_at=[{args.target}]",
+            f'collapse.corrector="{corrector}"'])
+        out = os.path.join(HERE, "results", f"collapse_level{level}_{corrector}.nc")
         ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, out)
         t_fact = one_factorization(level, args.slenderness)
         if mpi.rank == 0:
             a = ds.attrs
             steps = int(a["n_steps"])
-            row = {"level": level, "dofs": int(a["n_dofs"]), "ranks": mpi.size,
+            row = {"corrector": corrector, "level": level, "dofs": int(a["n_dofs"]),
+                   "ranks": mpi.size,
                    "slenderness": args.slenderness, "target": args.target,
                    "wall_s": float(a["wall_time_s"]), "steps": steps,
                    "jumps": int(a["n_jumps"]), "newton": int(a["stats_newton_iterations"]),
@@ -70,10 +84,13 @@ def main() -> None:
                    "factorizations_per_step": a["stats_factorizations"] / max(steps, 1),
                    "t_fact_s": t_fact, "wall_over_fact": a["wall_time_s"] / t_fact,
                    "reached_dV_over_V0": float(ds.dV_over_V0[-1]),
+                   "krylov": int(a.get("stats_krylov_iterations", 0)),
+                   "first_jump_p_over_pci": float(a["p_c_over_pci"]),
                    "commit": provenance()["git_commit"]}
             rows.append(row)
-            print(f"{level:5d} {row['dofs']:7d} {mpi.size:5d} {args.slenderness:5.0f} "
-                  f"{args.target:6.2f} {row['wall_s']:8.1f} {steps:5d} {row['jumps']:5d} "
+            print(f"{corrector:>13} {level:5d} {row['dofs']:7d} {mpi.size:5d} "
+                  f"{args.slenderness:5.0f} {args.target:6.2f} {row['wall_s']:8.1f} "
+                  f"{steps:5d} {row['jumps']:5d} "
                   f"{row['newton']:6d} {row['factorizations']:6d} "
                   f"{row['factorizations_per_step']:9.2f} {t_fact:8.3f} "
                   f"{row['wall_over_fact']:9.1f} {row['reached_dV_over_V0']:7.4f}", flush=True)

@@ -69,6 +69,23 @@ from .options import _check
 log = logging.getLogger(__name__)
 
 JUMP_METHODS = ("trust_region", "pseudo_transient")
+CORRECTORS = ("newton_krylov", "chord")
+#: relative tolerance of the GMRES solves of the Newton-Krylov corrector (preconditioned
+#: residual): a correction accurate to 1e-4 keeps Newton's convergence from a good
+#: predictor (1e-2 -> 1e-6 -> 1e-10) at a few solves per iteration; -path_nk_ksp_rtol
+NK_RTOL = 1e-4
+#: contraction below which a Newton-Krylov iteration is taken to be in Newton's fast
+#: regime, where the error left is estimated from the last two corrections
+NK_FAST = 0.1
+#: first iteration at which growing corrections end a Newton-Krylov correction (past
+#: a fold Newton wanders); one later than for the chord corrector: along the nearly
+#: free mode of a sliding dimple the third correction is often the largest, and the
+#: fourth converges (an iteration here costs an assembly and a few solves)
+NK_WANDER = 4
+#: Newton-Krylov iterations above ``newton_target_it`` that still let the step grow: an
+#: iteration is an assembly and a few solves, not a factorisation (at level 4, R/h = 50,
+#: to dV/V0 = 0.05: 118 steps and 445 factorisations with 0, 98 and 356 with 1)
+NK_GROW_SLACK = 1
 #: the chord corrector keeps a factorisation only once corrections are below this
 #: (weighted norm): with a dimple that can slide on a nearly perfect sphere, chord
 #: iterations from a correction of 1e-3 needed 11 iterations where Newton needed 4
@@ -99,14 +116,25 @@ class StablePathOptions:
     newton_max_it, newton_target_it, newton_stol
         Corrector limits; convergence when the weighted norm of the
         correction is below ``newton_stol``.
+    corrector
+        ``"newton_krylov"`` (default): Newton with the tangent assembled at every
+        iterate and solved by GMRES preconditioned with the factorisation in hand
+        (that of the last accepted state, or of the last rejected trial); a new
+        factorisation only when GMRES does not converge in ``krylov_max_it``
+        iterations, and one at the converged state, for its inertia, which is
+        carried to the next step.  ``"chord"``: chord iterations with the carried
+        factorisation (``carry_max_it``), then Newton with ``chord_rate``.
+    krylov_max_it
+        GMRES iterations of one Newton-Krylov correction before the
+        preconditioner is renewed (a factorisation at the iterate).
     chord_rate
         Keep the factorisation while corrections shrink at least by this factor
         and are below ``CHORD_BELOW``; 0: full Newton.
     carry_max_it
         Chord iterations with the factorisation of the previous accepted state
-        before any new one (0: none).  When they converge the step costs one
-        factorisation, at the converged state, which gives its inertia and is
-        carried to the next step.
+        before any new one (0: none; ``corrector = "chord"`` only).  When they
+        converge the step costs one factorisation, at the converged state, which
+        gives its inertia and is carried to the next step.
     max_correction
         Largest weighted distance between predictor and converged state.
     kick
@@ -130,6 +158,8 @@ class StablePathOptions:
     newton_max_it: int = 8
     newton_target_it: int = 3
     newton_stol: float = 1e-9
+    corrector: str = "newton_krylov"
+    krylov_max_it: int = 30
     chord_rate: float = 0.5
     carry_max_it: int = 16
     max_correction: float = 2.0
@@ -154,13 +184,16 @@ class StablePathOptions:
         _check(isinstance(self.grow, int | float) and 1.0 < self.grow <= 4.0,
                f"collapse grow must be in (1, 4], got {self.grow!r}")
         for name, low in (("newton_max_it", 1), ("newton_target_it", 1), ("descent_max_it", 1),
-                          ("max_steps", 1), ("carry_max_it", 0)):
+                          ("max_steps", 1), ("carry_max_it", 0), ("krylov_max_it", 1)):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= low,
                    f"collapse {name} must be an integer >= {low}, got {v!r}")
         _check(self.jump_method in JUMP_METHODS,
                f"collapse jump_method must be one of {', '.join(JUMP_METHODS)}, "
                f"got {self.jump_method!r}")
+        _check(self.corrector in CORRECTORS,
+               f"collapse corrector must be one of {', '.join(CORRECTORS)}, "
+               f"got {self.corrector!r}")
 
 
 @dataclass
@@ -171,6 +204,7 @@ class PathStats:
     newton_iterations: int = 0
     rejected_steps: int = 0
     descent_iterations: int = 0
+    krylov_iterations: int = 0      # GMRES iterations of the Newton-Krylov corrector
     pattern_rebuilds: int = 0
     null_pivot_states: int = 0  # factorisations with MUMPS null pivots (singular tangents)
 
@@ -204,6 +238,16 @@ class JumpRecord:
     @property
     def energy_drop(self) -> float:
         return self.energy_before - self.energy_after
+
+
+class _FactorizationPC:
+    """PETSc python PC: solves with the driver's factorisation in hand."""
+
+    def __init__(self, path: StablePath):
+        self.path = path
+
+    def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.path._fact.solve(x, y)
 
 
 class PathError(RuntimeError):
@@ -251,6 +295,9 @@ class StablePath:
         self.mult_mask.axpy(-1.0, self.bdiag)
         self._J: PETSc.Mat | None = None
         self._fact: Factorization | None = None
+        self._Jk: PETSc.Mat | None = None   # tangent at the Newton-Krylov iterate
+        self._nk: PETSc.KSP | None = None
+        self._nk_refreshes = 0
         self._newton_factorizations = 0
         self._carry: str | None = None
         self._carry_skip = self._carry_stalls = 0
@@ -301,6 +348,9 @@ class StablePath:
             if self._fact is not None:
                 self._fact.destroy()
                 self._fact = None
+            if self._Jk is not None:
+                self._Jk.destroy()
+                self._Jk = None
             self._J = self.prob.create_matrix()
             self._version = version
 
@@ -432,9 +482,90 @@ class StablePath:
         start.destroy()
         return False, o.carry_max_it, -1
 
+    def _krylov(self) -> PETSc.KSP:
+        """GMRES preconditioned by the factorisation in hand (options prefix
+        ``<prefix>nk_``: ``-path_nk_ksp_rtol``, ``-path_nk_ksp_max_it``)."""
+        if self._nk is None:
+            ksp = PETSc.KSP().create(comm=self.F.getComm())
+            ksp.setOptionsPrefix(self.prefix + "nk_")
+            ksp.setType(PETSc.KSP.Type.GMRES)
+            ksp.setGMRESRestart(self.opts.krylov_max_it)
+            ksp.setTolerances(rtol=NK_RTOL, atol=0.0, max_it=self.opts.krylov_max_it)
+            pc = ksp.getPC()
+            pc.setType(PETSc.PC.Type.PYTHON)
+            pc.setPythonContext(_FactorizationPC(self))
+            ksp.setFromOptions()
+            self._nk = ksp
+        return self._nk
+
+    def _newton_krylov(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int]:
+        """Newton at fixed ``mu`` in place, the corrections by GMRES on the tangent at
+        the iterate preconditioned with the factorisation in hand; returns
+        (converged, iterations, index).
+
+        GMRES converges in a few iterations wherever the factorised tangent is
+        near (the preconditioned operator is the identity plus a low-rank part
+        from the soft modes, which is what stalls chord iterations).  When it does
+        not converge in ``krylov_max_it`` iterations the tangent is factorised at
+        the iterate and the correction solved with it.  The index is that of a
+        factorisation at the converged state (carried to the next step)."""
+        o = self.opts
+        if self._Jk is None:
+            self._Jk = self.prob.create_matrix()
+        ksp = self._krylov()
+        self._nk_refreshes = 0
+        prev = first = None
+        for it in range(1, o.newton_max_it + 1):
+            self.prob.residual(w, mu, self.F)
+            if not math.isfinite(self.F.norm()):
+                return False, it, -1
+            solved = False
+            if self._fact is not None:
+                self.prob.jacobian(w, mu, self._Jk)
+                ksp.setOperators(self._Jk)
+                self.dw.set(0.0)
+                ksp.solve(self.F, self.dw)
+                self.stats.krylov_iterations += ksp.getIterationNumber()
+                solved = ksp.getConvergedReason() > 0
+            if not solved:
+                self._nk_refreshes += 1
+                self._factor(w, mu)
+                self._fact.solve(self.F, self.dw)
+            w.axpy(-1.0, self.dw)
+            self.stats.newton_iterations += 1
+            nrm = self.norm(self.dw)
+            log.debug("Newton-Krylov %d (%s): |dw| = %.3e", it,
+                      f"{ksp.getIterationNumber()} GMRES" if solved else "factorised", nrm)
+            if not math.isfinite(nrm) or nrm > o.max_correction:
+                return False, it, -1
+            if first is None:
+                first = nrm
+            elif it >= NK_WANDER and nrm > first and nrm > prev:
+                return False, it, -1
+            # past the first iterations Newton contracts fast: the error left after a
+            # correction is about nrm rho / (1 - rho) (rho = nrm / prev < NK_FAST),
+            # which saves the last iteration, whose correction would be ~1e-11
+            rho = nrm / prev if prev else 1.0
+            if nrm <= o.newton_stol or (rho < NK_FAST and nrm * rho / (1.0 - rho)
+                                        <= o.newton_stol):
+                index = self._factor(w, mu)
+                self._newton_factorizations = self._nk_refreshes + 1
+                return True, it, index
+            prev = nrm
+        return False, o.newton_max_it, -1
+
     def _correct(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int, bool]:
-        """The corrector: carried chord iterations first, Newton when they stall.
-        Returns (converged, iterations, index, carried)."""
+        """The corrector: Newton-Krylov, or carried chord iterations first and
+        Newton when they stall.  Returns (converged, iterations, index, carried)."""
+        if self.opts.corrector == "newton_krylov":
+            if self._carry is not None and (self._carry != "exact" or self._fact is None):
+                # as for the chord: the preconditioner of the first trial after an
+                # accepted state is a factorisation at that state, so that a resumed
+                # run repeats the uninterrupted one
+                self._factor(self.w, self.mu)
+            self._carry = None
+            ok, its, index = self._newton_krylov(w, mu)
+            return ok, its, index, True
         if self._carry_skip > 0:
             self._carry_skip -= 1
         elif self.opts.carry_max_it and self._carry:
@@ -532,6 +663,11 @@ class StablePath:
         self.step += 1
         if jumped:
             self.dmu = max(min(o.restart_dmu, o.dmu_max), o.dmu_min)
+        elif carried and o.corrector == "newton_krylov":
+            if its <= o.newton_target_it + NK_GROW_SLACK and self._nk_refreshes == 0:
+                self.dmu = min(self.dmu * o.grow, o.dmu_max)
+            elif its > o.newton_target_it + 1 or self._nk_refreshes > 1:
+                self.dmu = max(self.dmu * 0.7, o.dmu_min)
         elif carried:
             if its <= o.carry_max_it // 2:
                 self.dmu = min(self.dmu * o.grow, o.dmu_max)

@@ -1,5 +1,5 @@
 """``python -m pshell`` is the ``pshell`` command."""
 
-from pshell.cli import entry
+from pshell.launch import entry
 
 entry()

@@ -107,32 +107,46 @@ def test_no_jump_without_instability():
 
 def test_options_are_validated():
     for bad in ({"dmu": -1.0}, {"dmu_min": 2.0, "dmu": 1.0}, {"grow": 1.0},
-                {"jump_method": "magic"}, {"newton_max_it": 0}, {"kick": float("nan")}):
+                {"jump_method": "magic"}, {"newton_max_it": 0}, {"kick": float("nan")},
+                {"corrector": "gmres"}, {"krylov_max_it": 0}):
         with pytest.raises(OptionsError):
             StablePathOptions(**bad)
 
 
 @pytest.mark.mpi
 def test_carried_factorisation_saves_factorisations_and_changes_no_state():
-    """Chord iterations with the previous state's factorisation (carry_max_it) reach
-    the same states and the same jump as full Newton, with fewer factorisations."""
+    """Chord iterations with the previous state's factorisation (carry_max_it) and
+    Newton-Krylov preconditioned by it reach the same states and the same jump as
+    full Newton, with fewer factorisations."""
     k = 0.5
     prob = snap_spring(k)
     x0 = _left_well(k, -2.0)
     w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
     kw = dict(dmu=0.05, dmu_min=1e-7, dmu_max=0.05, restart_dmu=0.05, grow=1.01)
-    runs = [_trace(prob, w0, -2.0, 2.0, carry_max_it=n, **kw) for n in (0, 16)]
-    (p0, pts0, j0), (p1, pts1, j1) = runs
-    assert len(j0) == len(j1) == 1 and abs(j0[0].mu - j1[0].mu) < 1e-6
+    runs = [_trace(prob, w0, -2.0, 2.0, corrector="chord", carry_max_it=n, **kw)
+            for n in (0, 16)]
+    runs.append(_trace(prob, w0, -2.0, 2.0, corrector="newton_krylov", **kw))
+    # GMRES capped at one iteration: it seldom converges on the 3 x 3 bordered system,
+    # and corrections fall back to a factorisation at the iterate
+    runs.append(_trace(prob, w0, -2.0, 2.0, corrector="newton_krylov", krylov_max_it=1, **kw))
+    (p0, pts0, j0), (p1, pts1, j1), (p2, pts2, j2), (p3, pts3, j3) = runs
+    assert len(j0) == len(j1) == len(j2) == len(j3) == 1
+    assert max(abs(j.mu - j0[0].mu) for j in (j1[0], j2[0], j3[0])) < 1e-6
     assert p1.stats.factorizations < p0.stats.factorizations
-    # away from the fold a carried step costs one factorisation, a Newton step two
+    assert p2.stats.factorizations < p0.stats.factorizations
+    assert p2.stats.krylov_iterations > 0
+    # away from the fold a carried or Newton-Krylov step costs one factorisation (at the
+    # converged state), a Newton step two
     assert np.median(p1.point_factorizations) == 1 and np.median(p0.point_factorizations) == 2
-    # the states of both runs at the parameter values they share
+    assert np.median(p2.point_factorizations) == 1
+    assert p3.stats.factorizations > p2.stats.factorizations
+    # the states of the runs at the parameter values they share
     before = {round(mu, 9): x for mu, x, _ in pts0}
-    shared = [(x, before[round(mu, 9)]) for mu, x, _ in pts1 if round(mu, 9) in before]
-    assert len(shared) > 20
-    for x1, x0_ in shared:
-        assert np.abs(x1 - x0_).max() < 1e-7
+    for pts in (pts1, pts2, pts3):
+        shared = [(x, before[round(mu, 9)]) for mu, x, _ in pts if round(mu, 9) in before]
+        assert len(shared) > 20
+        for x1, x0_ in shared:
+            assert np.abs(x1 - x0_).max() < 1e-7
 
 
 @pytest.mark.mpi
