@@ -4,13 +4,17 @@ A slowly driven conservative system does not follow an unstable equilibrium
 branch.  :class:`StablePath` moves the parameter ``mu`` monotonically from
 ``mu0`` towards ``target`` and keeps, at every accepted value, an equilibrium
 ``F(w; mu) = 0`` that is a *local minimum* on the constraint set: stability
-index 0 of the constrained tangent, read from the inertia of the MUMPS
-``LDL^T`` factorisation of the last Newton iteration (Haynsworth:
-``n_negative - n_constraints``).
+index 0 of the constrained tangent, read from the inertia of a MUMPS
+``LDL^T`` factorisation at (or, for the chord corrector, within the last
+Newton correction of) the state (Haynsworth: ``n_negative - n_constraints``).
 
 Step (natural-parameter continuation).  Predictor: the secant through the
 last two accepted states (the last state after a jump), Newton corrector at
-the new ``mu``.  The step is accepted when Newton converges within
+the new ``mu``: by default Newton-Krylov, each correction ``J(w) dw = F`` by
+GMRES preconditioned with the factorisation in hand (so that a step costs one
+factorisation, at the converged state, where its inertia is needed anyway),
+or chord iterations with the carried factorisation and then Newton
+(``corrector = "chord"``).  The step is accepted when Newton converges within
 ``newton_max_it`` iterations, the corrector moves the state by at most
 ``max_correction`` (weighted norm) and the index is 0; it then grows by
 ``grow`` when Newton needed at most ``newton_target_it`` iterations.  Any
@@ -83,8 +87,8 @@ NK_FAST = 0.1
 #: fourth converges (an iteration here costs an assembly and a few solves)
 NK_WANDER = 4
 #: Newton-Krylov iterations above ``newton_target_it`` that still let the step grow: an
-#: iteration is an assembly and a few solves, not a factorisation (at level 4, R/h = 50,
-#: to dV/V0 = 0.05: 118 steps and 445 factorisations with 0, 98 and 356 with 1)
+#: iteration is an assembly and a few solves, not a factorisation, and the fewer, longer
+#: steps pay for it (each step ends with a factorisation)
 NK_GROW_SLACK = 1
 #: the chord corrector keeps a factorisation only once corrections are below this
 #: (weighted norm): with a dimple that can slide on a nearly perfect sphere, chord
@@ -240,14 +244,30 @@ class JumpRecord:
         return self.energy_before - self.energy_after
 
 
-class _FactorizationPC:
-    """PETSc python PC: solves with the driver's factorisation in hand."""
+class _SolvePC:
+    """PETSc python PC applying ``solve(x, y)`` (a factorisation's solve)."""
 
-    def __init__(self, path: StablePath):
-        self.path = path
+    def __init__(self, solve):
+        self.solve = solve
 
     def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
-        self.path._fact.solve(x, y)
+        self.solve(x, y)
+
+
+def krylov_solver(comm, prefix: str, max_it: int, solve) -> PETSc.KSP:
+    """The GMRES of the Newton-Krylov corrector: restart ``max_it``, at most ``max_it``
+    iterations, relative tolerance :data:`NK_RTOL`, preconditioned by ``solve(x, y)``;
+    options prefix ``prefix`` (``-path_nk_ksp_rtol``, ...), read last."""
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOptionsPrefix(prefix)
+    ksp.setType(PETSc.KSP.Type.GMRES)
+    ksp.setGMRESRestart(max_it)
+    ksp.setTolerances(rtol=NK_RTOL, atol=0.0, max_it=max_it)
+    pc = ksp.getPC()
+    pc.setType(PETSc.PC.Type.PYTHON)
+    pc.setPythonContext(_SolvePC(solve))
+    ksp.setFromOptions()
+    return ksp
 
 
 class PathError(RuntimeError):
@@ -486,19 +506,13 @@ class StablePath:
         """GMRES preconditioned by the factorisation in hand (options prefix
         ``<prefix>nk_``: ``-path_nk_ksp_rtol``, ``-path_nk_ksp_max_it``)."""
         if self._nk is None:
-            ksp = PETSc.KSP().create(comm=self.F.getComm())
-            ksp.setOptionsPrefix(self.prefix + "nk_")
-            ksp.setType(PETSc.KSP.Type.GMRES)
-            ksp.setGMRESRestart(self.opts.krylov_max_it)
-            ksp.setTolerances(rtol=NK_RTOL, atol=0.0, max_it=self.opts.krylov_max_it)
-            pc = ksp.getPC()
-            pc.setType(PETSc.PC.Type.PYTHON)
-            pc.setPythonContext(_FactorizationPC(self))
-            ksp.setFromOptions()
-            self._nk = ksp
+            self._nk = krylov_solver(self.F.getComm(), self.prefix + "nk_",
+                                     self.opts.krylov_max_it,
+                                     lambda x, y: self._fact.solve(x, y))
         return self._nk
 
-    def _newton_krylov(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int]:
+    def _newton_krylov(self, w: PETSc.Vec, mu: float,
+                       patient: bool = False) -> tuple[bool, int, int]:
         """Newton at fixed ``mu`` in place, the corrections by GMRES on the tangent at
         the iterate preconditioned with the factorisation in hand; returns
         (converged, iterations, index).
@@ -508,14 +522,18 @@ class StablePath:
         from the soft modes, which is what stalls chord iterations).  When it does
         not converge in ``krylov_max_it`` iterations the tangent is factorised at
         the iterate and the correction solved with it.  The index is that of a
-        factorisation at the converged state (carried to the next step)."""
+        factorisation at the converged state (carried to the next step).
+        ``patient``: twice ``newton_max_it`` iterations and no test for growing
+        corrections (the last try before a jump)."""
         o = self.opts
+        max_it = 2 * o.newton_max_it if patient else o.newton_max_it
+        wander = max_it + 1 if patient else NK_WANDER
         if self._Jk is None:
             self._Jk = self.prob.create_matrix()
         ksp = self._krylov()
         self._nk_refreshes = 0
         prev = first = None
-        for it in range(1, o.newton_max_it + 1):
+        for it in range(1, max_it + 1):
             self.prob.residual(w, mu, self.F)
             if not math.isfinite(self.F.norm()):
                 return False, it, -1
@@ -540,7 +558,7 @@ class StablePath:
                 return False, it, -1
             if first is None:
                 first = nrm
-            elif it >= NK_WANDER and nrm > first and nrm > prev:
+            elif it >= wander and nrm > first and nrm > prev:
                 return False, it, -1
             # past the first iterations Newton contracts fast: the error left after a
             # correction is about nrm rho / (1 - rho) (rho = nrm / prev < NK_FAST),
@@ -552,7 +570,7 @@ class StablePath:
                 self._newton_factorizations = self._nk_refreshes + 1
                 return True, it, index
             prev = nrm
-        return False, o.newton_max_it, -1
+        return False, max_it, -1
 
     def _correct(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int, bool]:
         """The corrector: Newton-Krylov, or carried chord iterations first and
@@ -636,6 +654,25 @@ class StablePath:
                     w.destroy()
                     w_pred.destroy()
                     continue
+                if not ok and o.corrector == "newton_krylov":
+                    # a corrector failure at the shortest step is no instability yet: along
+                    # the nearly free modes of a thin shell Newton's corrections can grow
+                    # for a while and still converge; one patient try from the predictor
+                    # (a few assemblies and solves) instead of a descent that would come
+                    # back (at level 5, R/h = 110 those cost 35 factorisations each)
+                    w_pred.copy(w)
+                    ok, its, index = self._newton_krylov(w, mu_new, patient=True)
+                    moved = w.copy()
+                    moved.axpy(-1.0, w_pred)
+                    far = self.norm(moved) > o.max_correction
+                    moved.destroy()
+                    log.info("patient Newton-Krylov at mu = %.10g: converged %s, index %d",
+                             mu_new, ok, index)
+                    if ok and index == 0 and not far:
+                        w_pred.destroy()
+                        self._accept(w, mu_new, its, jumped=False, carried=True)
+                        yield self._point(its, f0, False)
+                        break
                 start = w if (ok and index > 0 and not far) else w_pred
                 jump = self._jump(start, mu_new)
                 w.destroy()

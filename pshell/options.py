@@ -190,7 +190,8 @@ JOB_SOLVERS: dict[str, tuple[str, ...]] = {
     "solve": ("pshell_",),                          # Newton (pshell.problems.solve)
     "buckle": ("stab_st_", "stab_"),                # LDL^T of K0, eigensolvers
     "continuation": ("cont_", "cont_bordered_", "stab_"),  # arc length, eigenvalue monitor
-    "collapse": ("path_",),                         # stable path (continuation.stable_path)
+    "collapse": ("path_", "path_nk_"),              # stable path (continuation.stable_path):
+                                                    # factorisations, Newton-Krylov GMRES
 }
 
 #: options PETSc itself reads only when it finalizes (not "left" at the end of a command)
@@ -372,6 +373,15 @@ def _try_solvers(prefix: str, A, B) -> None:
                     v.destroy()
         finally:
             fac.destroy()
+    elif prefix == "path_nk_":
+        from continuation.stable_path import krylov_solver
+
+        fac = Factorization(A, "path_")
+        ksp = krylov_solver(A.getComm(), prefix, 30, fac.solve)
+        ksp.setOperators(A)
+        ksp.solve(b, x)
+        ksp.destroy()
+        fac.destroy()
     else:
         fac = Factorization(A, prefix)
         fac.solve(b, x)

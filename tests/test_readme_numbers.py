@@ -75,6 +75,7 @@ def _wall(ds):
 P4 = "docs/sweeps/phase/points/lam4_slenderness90.nc"
 P025 = "docs/sweeps/phase/points/lam0.25_slenderness90.nc"
 RH30 = "docs/collapse/rh30_level4.nc"
+P110 = "docs/sweeps/phase/points/lam1_slenderness110.nc"
 
 #: (file, function of the open dataset giving the text the README quotes)
 CLAIMS = [
@@ -109,7 +110,43 @@ CLAIMS = [
                      f"{float(d.jump_pressure_after_over_pci[0]):.5f} p_ci"),
     (RH30, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.4f}"),
     (RH30, lambda d: f"smallest brute-force gap {np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
+    (P110, lambda d: f"{d.attrs['n_steps']:,} steps, {d.attrs['n_jumps']} jumps, "
+                     f"{d.attrs['stats_factorizations']:,}\n  factorisations "
+                     f"({d.attrs['stats_factorizations'] / d.attrs['n_steps']:.1f} per step), "
+                     f"{_wall(d):,.0f} s"),
+    (P110, lambda d: f"first jump at ΔV/V₀ = {float(d.jump_dV_over_V0[0]):.4f} from "
+                     f"{float(d.jump_pressure_before_over_pci[0]):.5f} p_ci\n  to "
+                     f"{float(d.jump_pressure_after_over_pci[0]):.5f} p_ci"),
+    (P110, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.3f}; "
+                     "energy peak\n  " + f"{d.attrs['energy_peak']:.2e}".replace("e-0", "e-")
+                     + " E R³ at "
+                     + f"{d.attrs['energy_peak_dV_over_V0']:.4f}; contact from "
+                     f"{d.attrs['contact_onset_dV_over_V0']:.3f}; smallest brute-force gap "
+                     f"{np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
+    (P110, lambda d: ", ".join(f"{_scaled_energy(d, x):.3f}" for x in (0.06, 0.1, 0.3, 0.6))
+                     + f", {_scaled_energy(d, 0.9):.3f} at the same volumes"),
 ]
+
+
+def _scaled_energy(ds, x):
+    """U / (E h^{5/2} R^{1/2}) at dV/V0 = x (E = R = 1), interpolated."""
+    u = (ds.energy_membrane + ds.energy_bending + ds.energy_contact).values
+    h = 1.0 / ds.attrs["shell_slenderness"]
+    return float(np.interp(x, ds.dV_over_V0.values, u)) / h**2.5
+
+
+def test_collapse_benchmark_is_the_file():
+    import json
+
+    with open(os.path.join(ROOT, "benchmarks/results/collapse.json")) as fh:
+        rows = json.load(fh)["rows"]
+    text = _flat(_readme())
+    for r in rows:
+        cells = [r["corrector"], r["level"], r["dofs"], r["ranks"], f"{r['target']:g}",
+                 f"{r['wall_s']:.1f}", r["steps"], r["jumps"], r["newton"],
+                 r["factorizations"], f"{r['factorizations_per_step']:.2f}",
+                 f"{r['t_fact_s']:.3f}"]
+        assert "| " + " | ".join(str(c) for c in cells) + " |" in text, r
 
 
 def _flat(text: str) -> str:
