@@ -138,8 +138,10 @@ def _scaled_energy(ds, x):
 def test_collapse_benchmark_is_the_file():
     import json
 
-    with open(os.path.join(ROOT, "benchmarks/results/collapse.json")) as fh:
-        rows = json.load(fh)["rows"]
+    rows = []
+    for name in ("collapse.json", "collapse_patient.json"):
+        with open(os.path.join(ROOT, "benchmarks", "results", name)) as fh:
+            rows += json.load(fh)["rows"]
     text = _flat(_readme())
     for r in rows:
         cells = [r["corrector"], r["level"], r["dofs"], r["ranks"], f"{r['target']:g}",
