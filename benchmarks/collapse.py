@@ -69,7 +69,10 @@ def main() -> None:
             f"mesh.level={level}", f"shell.slenderness={args.slenderness}",
             f"collapse.target={args.target}", f"collapse.save_at=[{args.target}]",
             f'collapse.corrector="{corrector}"'])
-        out = os.path.join(HERE, "results", f"collapse_level{level}_{corrector}.nc")
+        # the run's checkpoint (per-step records) goes beside it, one name per target, so
+        # that a run to another target does not overwrite a kept one
+        out = os.path.join(HERE, "results",
+                           f"collapse_level{level}_{corrector}_to{args.target:g}.nc")
         ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, out)
         t_fact = one_factorization(level, args.slenderness)
         if mpi.rank == 0:
