@@ -401,6 +401,14 @@ class StablePath:
     def norm(self, v: PETSc.Vec) -> float:
         return math.sqrt(max(self.prob.inner(v, v), 0.0))
 
+    def distance(self, a: PETSc.Vec, b: PETSc.Vec) -> float:
+        """The weighted norm of ``a - b``."""
+        d = a.copy()
+        d.axpy(-1.0, b)
+        val = self.norm(d)
+        d.destroy()
+        return val
+
     def lagrangian(self, w: PETSc.Vec, mu: float) -> float:
         """``L = E + sum over multiplier rows of w_k F_k`` (F evaluated into self.F)."""
         self.prob.residual(w, mu, self.F)
@@ -635,10 +643,7 @@ class StablePath:
                     if self._refresh_changed(w):
                         ok, its, index = self._newton(w, mu_new)
                         carried = False
-                moved = w.copy()
-                moved.axpy(-1.0, w_pred)
-                far = self.norm(moved) > o.max_correction
-                moved.destroy()
+                far = self.distance(w, w_pred) > o.max_correction
                 if ok and index == 0 and not far:
                     log.info("step %d: mu = %.10g, %d Newton iterations, %d factorisations",
                              self.step + 1, mu_new, its, self.stats.factorizations - f0)
@@ -662,10 +667,7 @@ class StablePath:
                     # back (at level 5, R/h = 110 those cost 35 factorisations each)
                     w_pred.copy(w)
                     ok, its, index = self._newton_krylov(w, mu_new, patient=True)
-                    moved = w.copy()
-                    moved.axpy(-1.0, w_pred)
-                    far = self.norm(moved) > o.max_correction
-                    moved.destroy()
+                    far = self.distance(w, w_pred) > o.max_correction
                     log.info("patient Newton-Krylov at mu = %.10g: converged %s, index %d",
                              mu_new, ok, index)
                     if ok and index == 0 and not far:
@@ -703,7 +705,7 @@ class StablePath:
         elif carried and o.corrector == "newton_krylov":
             if its <= o.newton_target_it + NK_GROW_SLACK and self._nk_refreshes == 0:
                 self.dmu = min(self.dmu * o.grow, o.dmu_max)
-            elif its > o.newton_target_it + 1 or self._nk_refreshes > 1:
+            elif its > o.newton_target_it + NK_GROW_SLACK or self._nk_refreshes > 1:
                 self.dmu = max(self.dmu * 0.7, o.dmu_min)
         elif carried:
             if its <= o.carry_max_it // 2:
@@ -788,10 +790,7 @@ class StablePath:
             its = o.descent_max_it + self._descend(w, mu, other)
         kicked.destroy()
         log.info("jump at mu = %.10g: %d factorisations", mu, its)
-        moved = w.copy()
-        moved.axpy(-1.0, self.w)
-        dist = self.norm(moved)
-        moved.destroy()
+        dist = self.distance(w, self.w)
         e_after = self.prob.energy(w, mu)
         if dist < o.jump_min_move or e_before - e_after <= 1e-6 * abs(e_before):
             log.info("descent at mu = %.8g came back (distance %.3g, energy drop %.3g): "

@@ -374,10 +374,10 @@ def _try_solvers(prefix: str, A, B) -> None:
         finally:
             fac.destroy()
     elif prefix == "path_nk_":
-        from continuation.stable_path import krylov_solver
+        from continuation.stable_path import StablePathOptions, krylov_solver
 
         fac = Factorization(A, "path_")
-        ksp = krylov_solver(A.getComm(), prefix, 30, fac.solve)
+        ksp = krylov_solver(A.getComm(), prefix, StablePathOptions().krylov_max_it, fac.solve)
         ksp.setOperators(A)
         ksp.solve(b, x)
         ksp.destroy()
