@@ -33,8 +33,16 @@ Marquardt / trust-region) Newton method on the Lagrangian
 ``(J + c B) dw = -F``, ``c`` raised fourfold when a step would raise ``L`` or
 ``J + c B`` is not positive on the constraint space, lowered threefold after
 an accepted step and set to 0 once tiny, so that the last iterations are
-plain Newton.  It ends at a converged state of index 0 — a new minimum at the
-same ``mu`` — or gives up after ``descent_max_it`` factorisations.  The
+plain Newton.  After each factorisation up to ``DESCENT_REUSE`` more steps use
+it: with the chord corrector as the step itself, with the Newton-Krylov
+corrector as the preconditioner of GMRES for the shifted Newton step at the
+current state (``DESCENT_KRYLOV_REUSE`` steps).  A descent that comes to rest
+at an equilibrium whose tangent is not positive (a saddle, or a singular
+tangent: no shifted step leaves it, its gradient vanishes) is kicked along its
+most negative curvature direction as the jump was, up to ``DESCENT_ESCAPES``
+times.  It ends at a converged state of index 0 — a new minimum at the same
+``mu`` — or gives up after ``descent_max_it`` factorisations (or once the shift
+exceeds ``DESCENT_MAX_SHIFT`` times the mean diagonal).  The
 energy before the jump is that of the last stable state carried to the new
 ``mu`` to first order (``dL/dmu = <w, dF/dmu>`` on the multiplier rows); the
 energy after must not be higher (``JumpRecord.energy_drop >= 0``).  When the
@@ -102,8 +110,19 @@ CARRY_RATE = 0.8
 #: (each still has to lower the Lagrangian): a solve and two kernel evaluations cost
 #: ~1/20 of a factorisation
 DESCENT_REUSE = 4
+#: steps of a descent with the Newton-Krylov corrector taken after each factorisation,
+#: each the shifted Newton step at the current state by GMRES preconditioned with that
+#: factorisation (an assembly and a few solves instead of a factorisation)
+DESCENT_KRYLOV_REUSE = 16
 #: step fractions tried along a shifted-Newton direction that raised the Lagrangian
 BACKTRACK = (0.5, 0.25)
+#: equilibria of index > 0 a descent may reach and leave along their unstable mode
+#: before it gives up (a strongly orthotropic shell, lam = 0.1 at R/h = 30, reached a
+#: singular one at dV/V0 = 0.438 and, without leaving, spent its 400 factorisations on it)
+DESCENT_ESCAPES = 3
+#: shift (in units of the mean diagonal) beyond which a descent gives up: its steps are
+#: then ~1e-8 of a gradient step, and only round-off decides on them
+DESCENT_MAX_SHIFT = 1e8
 
 
 @dataclass(frozen=True)
@@ -766,20 +785,33 @@ class StablePath:
         v.scale(1.0 / self.norm(v))
         return v, index0
 
+    def _leave(self, w: PETSc.Vec, mu: float) -> int:
+        """Kick ``w`` (in place) by ``kick`` along its most negative curvature
+        direction, with the sign that gives the lower Lagrangian; returns the
+        index of the tangent at ``w``."""
+        v, index = self._lowest_mode(w, mu)
+        best = None
+        for sgn in (1.0, -1.0):
+            t = w.copy()
+            t.axpy(sgn * self.opts.kick, v)
+            L = self.lagrangian(t, mu)
+            if best is None or L < best[0]:
+                if best is not None:
+                    best[1].destroy()
+                best = (L, t)
+            else:
+                t.destroy()
+        best[1].copy(w)
+        best[1].destroy()
+        v.destroy()
+        return index
+
     def _jump(self, start: PETSc.Vec, mu: float) -> JumpRecord | None:
         o = self.opts
         e_before = (self.prob.energy(self.w, self.mu)
                     + (mu - self.mu) * self._dL_dmu(self.w, self.mu))
-        v, index_before = self._lowest_mode(start, mu)
-        trial = []
-        for sgn in (1.0, -1.0):
-            t = start.copy()
-            t.axpy(sgn * o.kick, v)
-            trial.append((self.lagrangian(t, mu), sgn, t))
-        trial.sort(key=lambda item: item[0])
-        w = trial[0][2]
-        trial[1][2].destroy()
-        v.destroy()
+        w = start.copy()
+        index_before = self._leave(w, mu)
         kicked = w.copy()
         try:
             its = self._descend(w, mu, o.jump_method)
@@ -829,6 +861,10 @@ class StablePath:
         r_old = self.F.norm()
         trial = w.duplicate()
         reuse = 0       # steps taken with the current factorisation since it was made
+        at_rest = False     # an equilibrium of the shifted steps, checked with c = 0
+        krylov = o.corrector == "newton_krylov"
+        max_reuse = DESCENT_KRYLOV_REUSE if krylov else DESCENT_REUSE
+        escapes = 0
         while True:
             if self._refresh_changed(w):
                 L = self.lagrangian(w, mu)
@@ -837,15 +873,37 @@ class StablePath:
             if self._fact is None:
                 reuse = 0
             if reuse == 0:
-                if facts >= o.descent_max_it:
+                if facts >= o.descent_max_it or c > DESCENT_MAX_SHIFT * scale:
                     break
                 facts += 1
                 self.stats.descent_iterations += 1
                 index = self._factor(w, mu, c)
+                if index > 0 and at_rest:
+                    # an equilibrium that is no minimum (a saddle, or a singular
+                    # tangent): its gradient vanishes, so no shifted step leaves it;
+                    # it is left as the jump left its start
+                    if escapes == DESCENT_ESCAPES:
+                        break
+                    escapes += 1
+                    f_before = self.stats.factorizations
+                    self._leave(w, mu)
+                    facts += self.stats.factorizations - f_before
+                    log.info("descent at mu = %.10g reached an equilibrium of index %d: "
+                             "kicked along its unstable mode (%d of %d)", mu, index, escapes,
+                             DESCENT_ESCAPES)
+                    self.prob.residual(w, mu, self.F)
+                    L, r_old = self.lagrangian(w, mu), self.F.norm()
+                    c, at_rest = scale * 1e-2, False
+                    continue
                 if index > 0:
                     c = max(4.0 * c, scale * 1e-6)
                     continue
-            self._fact.solve(self.F, self.dw)
+            if reuse and krylov:
+                if not self._shifted_krylov(w, mu, c):
+                    reuse = 0   # the factorisation no longer preconditions: a new one
+                    continue
+            else:
+                self._fact.solve(self.F, self.dw)
             w.copy(trial)
             trial.axpy(-1.0, self.dw)
             step = self.norm(self.dw)
@@ -860,7 +918,7 @@ class StablePath:
                 if c == 0.0:
                     trial.destroy()
                     return facts
-                c = 0.0     # an equilibrium: verify it with the unshifted tangent
+                c, at_rest = 0.0, True   # an equilibrium: verify it with the unshifted tangent
                 continue
             if not accept and not pt and reuse == 0:
                 # backtrack along the same direction before a larger shift: a
@@ -885,7 +943,7 @@ class StablePath:
                 c = max(4.0 * c, scale * 1e-6)
                 continue
             trial.copy(w)
-            L = L_new
+            L, at_rest = L_new, False
             if reuse == 0:
                 if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
                     c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
@@ -894,10 +952,29 @@ class StablePath:
                 if c < c_min:
                     c = 0.0
             r_old = r_new
-            reuse = 0 if reuse >= DESCENT_REUSE else reuse + 1
+            reuse = 0 if reuse >= max_reuse else reuse + 1
         trial.destroy()
         raise PathError(f"the descent at mu = {mu:.10g} did not reach a stable state in "
                         f"{o.descent_max_it} factorisations")
+
+    def _shifted_krylov(self, w: PETSc.Vec, mu: float, c: float) -> bool:
+        """The shifted Newton step ``(J(w) + c B) dw = F`` into ``self.dw`` by GMRES
+        preconditioned with the factorisation in hand (made at an earlier state of
+        the descent); ``self.F`` must hold ``F(w)``.  True when GMRES converged."""
+        if self._Jk is None:
+            self._Jk = self.prob.create_matrix()
+        self.prob.jacobian(w, mu, self._Jk)
+        if c:
+            d = self.bdiag.copy()
+            d.scale(c)
+            self._Jk.setDiagonal(d, addv=PETSc.InsertMode.ADD)
+            d.destroy()
+        ksp = self._krylov()
+        ksp.setOperators(self._Jk)
+        self.dw.set(0.0)
+        ksp.solve(self.F, self.dw)
+        self.stats.krylov_iterations += ksp.getIterationNumber()
+        return ksp.getConvergedReason() > 0
 
     def _feasible(self, w: PETSc.Vec, mu: float, scale: float, steps: int = 2) -> int:
         """Bring the start of a descent onto the constraints (in place); returns the

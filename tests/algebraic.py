@@ -251,3 +251,25 @@ def subcritical() -> EnergyProblem:
 
     return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, -1.0]), 3,
                          n_constraints=1, weights=[1, 1, 0], b_diag=[1, 1, 0])
+
+
+def saddle_valley() -> EnergyProblem:
+    """A valley that leads to a saddle: unknowns ``(x, z, y, lam)`` with ``y = mu``
+    prescribed and ``E = (x - 2)^2/2 + (1 - x) z^2/2 + z^4/4 + y^2/2``.  On the
+    line ``z = 0`` (which the gradient keeps) ``E`` is least at ``x = 2``, a saddle
+    (``E_zz = -1``); the minima are ``x = 3, z = +-sqrt(2)`` (``E = -1/2 + y^2/2``)."""
+
+    def energy(x):
+        return ((x[0] - 2) ** 2 / 2 + (1 - x[0]) * x[1] ** 2 / 2 + x[1] ** 4 / 4
+                + x[2] ** 2 / 2)
+
+    def f(x, mu):
+        return np.array([x[0] - 2 - x[1] ** 2 / 2, (1 - x[0]) * x[1] + x[1] ** 3,
+                         x[2] + x[3], x[2] - mu])
+
+    def jac(x, mu):
+        return np.array([[1.0, -x[1], 0.0, 0.0], [-x[1], 1 - x[0] + 3 * x[1] ** 2, 0.0, 0.0],
+                         [0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 1.0, 0.0]])
+
+    return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, 0.0, -1.0]), 4,
+                         n_constraints=1, weights=[1, 1, 1, 0], b_diag=[1, 1, 1, 0])

@@ -4,10 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from algebraic import snap_spring, subcritical
+from algebraic import saddle_valley, snap_spring, subcritical
 
+import continuation.stable_path as stable_path
 from continuation.options import OptionsError
-from continuation.stable_path import JumpRecord, PathPoint, StablePath, StablePathOptions
+from continuation.stable_path import JumpRecord, PathError, PathPoint, StablePath, StablePathOptions
 
 
 def _left_well(k, y):
@@ -184,3 +185,26 @@ def test_a_singular_tangent_is_not_counted_as_stable():
     assert path.stats.null_pivot_states == 1
     w_left = prob.vec([-1.0, -1.0, 0.0])
     assert path._factor(w_left, -1.0) == 0 and path.stats.null_pivot_states == 1
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("method", ["trust_region", "pseudo_transient"])
+def test_a_descent_that_reaches_a_saddle_leaves_it(method, monkeypatch):
+    """Down the valley z = 0 of ``saddle_valley`` the descent comes to rest at the
+    saddle x = 2 (no shifted step leaves an equilibrium); it leaves along the
+    unstable mode and ends in a minimum.  Without that escape it gives up."""
+    prob = saddle_valley()
+    mu = 0.5
+    path = StablePath(prob, prob.vec([0.0, 0.0, mu, -mu]), mu, 1.0)
+    w = prob.vec([0.5, 0.0, mu, -mu])
+    path._descend(w, mu, method)
+    x = prob.gather(w)
+    assert abs(x[0] - 3.0) < 1e-8 and abs(abs(x[1]) - math.sqrt(2.0)) < 1e-8
+    assert abs(x[2] - mu) < 1e-12
+    assert path._factor(w, mu) == 0
+    monkeypatch.setattr(stable_path, "DESCENT_ESCAPES", 0)
+    w = prob.vec([0.5, 0.0, mu, -mu])
+    with pytest.raises(PathError):
+        path._descend(w, mu, method)
+    x = prob.gather(w)
+    assert abs(x[0] - 2.0) < 1e-6 and x[1] == 0.0      # at rest on the saddle
