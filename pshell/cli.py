@@ -767,7 +767,8 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"pshell: solve failed: {err}", file=sys.stderr)
         rc = EXIT_SOLVE
     except OSError as err:
-        print(f"pshell: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        # pshell's files are read collectively or written by rank 0: rank 0 reports
+        _say(f"pshell: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
         return EXIT_INPUT
     _warn_left(petsc_args)
     return rc

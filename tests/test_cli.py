@@ -210,3 +210,23 @@ def test_buckle_too_many_modes_is_an_input_error(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "too many modes" in lines[0], r.stderr
     assert not out.exists()
+
+
+@pytest.mark.mpi
+def test_an_os_error_is_one_line_from_rank_0(monkeypatch, capsys):
+    """An OSError that passes the input checks (a disk that fills, a file removed
+    underneath) ends in one line on rank 0, exit code 2 on every rank."""
+    from mpi4py import MPI
+
+    import pshell.cli as cli
+
+    def fail(_args):
+        raise OSError(28, "No space left on device", "out.nc")
+
+    monkeypatch.setattr(cli, "cmd_info", fail)
+    assert cli.main(["info", "whatever.nc"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    if MPI.COMM_WORLD.rank == 0:
+        assert err == ["pshell: error: out.nc: No space left on device"]
+    else:
+        assert err == []
