@@ -114,8 +114,18 @@ DESCENT_REUSE = 4
 #: each the shifted Newton step at the current state by GMRES preconditioned with that
 #: factorisation (an assembly and a few solves instead of a factorisation)
 DESCENT_KRYLOV_REUSE = 16
+#: GMRES tolerance and iterations of those steps: a descent step need not be exact (it
+#: is judged by the Lagrangian), and at level 5 a GMRES iteration costs ~1/30 of a
+#: factorisation, so one that needs more than this is better replaced by a factorisation
+DESCENT_NK_RTOL = 1e-2
+DESCENT_NK_MAX_IT = 15
 #: step fractions tried along a shifted-Newton direction that raised the Lagrangian
 BACKTRACK = (0.5, 0.25)
+#: relative change of the Lagrangian below which it cannot judge a descent step (its
+#: round-off: near a minimum of a thin shell L = 6.7e-7 E R^3 changed by 5e-19 on a step
+#: of 5e-9 h, which a level-5 descent rejected and retried with ever larger shifts, over
+#: and over); there a step is accepted when it lowers the residual
+L_RESOLUTION = 1e-11
 #: equilibria of index > 0 a descent may reach and leave along their unstable mode
 #: before it gives up (a strongly orthotropic shell, lam = 0.1 at R/h = 30, reached a
 #: singular one at dV/V0 = 0.438 and, without leaving, spent its 400 factorisations on it)
@@ -910,7 +920,8 @@ class StablePath:
             L_new = self.lagrangian(trial, mu)
             r_new = self.F.norm()
             accept = (pt and r_new <= (1.0 if reuse else 10.0) * r_old) or (
-                not pt and L_new <= L + 1e-13 * abs(L) + 1e-300)
+                not pt and (L_new <= L + 1e-13 * abs(L) + 1e-300
+                            or (abs(L_new - L) <= L_RESOLUTION * abs(L) and r_new < r_old)))
             log.debug("descent: %d factorisations, reuse %d, c = %.3g, |dw| = %.3e, "
                       "dL = %.3e, accept %s", facts, reuse, c, step, L_new - L, accept)
             if step <= o.newton_stol and reuse == 0:
@@ -970,9 +981,14 @@ class StablePath:
             self._Jk.setDiagonal(d, addv=PETSc.InsertMode.ADD)
             d.destroy()
         ksp = self._krylov()
+        rtol, atol, dtol, max_it = ksp.getTolerances()
+        ksp.setTolerances(rtol=max(rtol, DESCENT_NK_RTOL), max_it=min(max_it, DESCENT_NK_MAX_IT))
         ksp.setOperators(self._Jk)
         self.dw.set(0.0)
-        ksp.solve(self.F, self.dw)
+        try:
+            ksp.solve(self.F, self.dw)
+        finally:
+            ksp.setTolerances(rtol=rtol, atol=atol, divtol=dtol, max_it=max_it)
         self.stats.krylov_iterations += ksp.getIterationNumber()
         return ksp.getConvergedReason() > 0
 
