@@ -139,7 +139,7 @@ def test_collapse_benchmark_is_the_file():
     import json
 
     rows = []
-    for name in ("collapse.json", "collapse_patient.json"):
+    for name in ("collapse.json", "collapse_patient.json", "collapse_descent.json"):
         with open(os.path.join(ROOT, "benchmarks", "results", name)) as fh:
             rows += json.load(fh)["rows"]
     text = _flat(_readme())
