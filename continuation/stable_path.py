@@ -413,11 +413,7 @@ class StablePath:
         ones: a singular tangent does not verify a minimum, so such a state is
         never accepted as stable (the driver shortens the step or descends)."""
         self.prob.jacobian(w, mu, self._J)
-        if shift:
-            d = self.bdiag.copy()
-            d.scale(shift)
-            self._J.setDiagonal(d, addv=PETSc.InsertMode.ADD)
-            d.destroy()
+        self._add_shift(self._J, shift)
         if self._fact is None:
             self._fact = Factorization(self._J, self.prefix)
         else:
@@ -429,6 +425,14 @@ class StablePath:
             log.warning("MUMPS reports %d null pivot(s) at mu = %.10g (shift %.3g): a singular "
                         "tangent, not counted as stable", inertia.zero, mu, shift)
         return inertia.index(self.prob.n_constraints) + inertia.zero
+
+    def _add_shift(self, A: PETSc.Mat, shift: float) -> None:
+        """``A += shift B`` (``B = diag(1 on displacement rows, 0 on multiplier rows)``)."""
+        if shift:
+            d = self.bdiag.copy()
+            d.scale(shift)
+            A.setDiagonal(d, addv=PETSc.InsertMode.ADD)
+            d.destroy()
 
     def norm(self, v: PETSc.Vec) -> float:
         return math.sqrt(max(self.prob.inner(v, v), 0.0))
@@ -978,11 +982,7 @@ class StablePath:
         if self._Jk is None:
             self._Jk = self.prob.create_matrix()
         self.prob.jacobian(w, mu, self._Jk)
-        if c:
-            d = self.bdiag.copy()
-            d.scale(c)
-            self._Jk.setDiagonal(d, addv=PETSc.InsertMode.ADD)
-            d.destroy()
+        self._add_shift(self._Jk, c)
         ksp = self._krylov()
         rtol, atol, dtol, max_it = ksp.getTolerances()
         ksp.setTolerances(rtol=max(rtol, DESCENT_NK_RTOL), max_it=min(max_it, DESCENT_NK_MAX_IT))

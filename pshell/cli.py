@@ -32,9 +32,11 @@ def _rank() -> int:
     return MPI.COMM_WORLD.rank
 
 
-def _say(msg: str, file=sys.stdout) -> None:
+def _say(msg: str, file=None) -> None:
+    # the stream is looked up at the call (sys.stdout by default): a default bound at
+    # import would keep whatever stream was current then (a closed pytest capture)
     if _rank() == 0:
-        print(msg, file=file, flush=True)
+        print(msg, file=file or sys.stdout, flush=True)
 
 
 class _Parser(argparse.ArgumentParser):
