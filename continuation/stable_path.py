@@ -87,7 +87,7 @@ CORRECTORS = ("newton_krylov", "chord")
 #: (R/h = 110, level 5, just after the first jump) the error a correction keeps is its
 #: residual over that mode's tiny curvature: at 1e-4 Newton's corrections went up and
 #: down (1e-2, 5e-3, 2e-4, 2e-3, 2e-4, 1e-2, ...) until the patient try, and four steps
-#: took 137 s; at 1e-6, 1e-7 and 1e-9 they converged in 4-7 iterations, in 78, 65 and 75 s
+#: took 137 s; at 1e-6, 1e-7 and 1e-9 they converged in 4-7 iterations, in 79, 66 and 75 s
 NK_RTOL = 1e-7
 #: contraction below which a Newton-Krylov iteration is taken to be in Newton's fast
 #: regime, where the error left is estimated from the last two corrections
