@@ -72,6 +72,13 @@ def _wall(ds):
     return total_wall_time(ds.wall_s.values)
 
 
+def _cost(ds, digits):
+    """``N factorisations (n per step), W s`` of a collapse run, as the docs quote it."""
+    facts = ds.attrs["stats_factorizations"]
+    return (f"{facts:,} factorisations ({facts / ds.attrs['n_steps']:.{digits}f} per step), "
+            f"{_wall(ds):,.0f} s")
+
+
 P4 = "docs/sweeps/phase/points/lam4_slenderness90.nc"
 P025 = "docs/sweeps/phase/points/lam0.25_slenderness90.nc"
 RH30 = "docs/collapse/rh30_level4.nc"
@@ -80,9 +87,7 @@ P110 = "docs/sweeps/phase/points/lam1_slenderness110.nc"
 #: (file, function of the open dataset giving the text the README quotes)
 CLAIMS = [
     (P4, lambda d: f"{d.attrs['n_steps']:,} steps, {d.attrs['n_jumps']} jumps"),
-    (P4, lambda d: f"{d.attrs['stats_factorizations']:,}\n    factorisations "
-                   f"({d.attrs['stats_factorizations'] / d.attrs['n_steps']:.2f} per step), "
-                   f"{_wall(d):,.0f} s"),
+    (P4, lambda d: _cost(d, 2)),
     (P4, lambda d: f"first jump at ΔV/V₀ = {float(d.jump_dV_over_V0[0]):.4f} from "
                    f"{float(d.jump_pressure_before_over_pci[0]):.3f} p_ci"),
     (P4, lambda d: f"to {float(d.jump_pressure_after_over_pci[0]):.3f} p_ci"),
@@ -92,9 +97,7 @@ CLAIMS = [
     (P4, lambda d: f"gap {np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
     (P4, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.3f}"),
     (P025, lambda d: f"{d.attrs['n_steps']:,} steps, {d.attrs['n_jumps']} jumps, "
-                     f"{d.attrs['stats_factorizations']:,} factorisations "
-                     f"({d.attrs['stats_factorizations'] / d.attrs['n_steps']:.2f} per step), "
-                     f"{_wall(d):,.0f} s"),
+                     + _cost(d, 2)),
     (P025, lambda d: f"jump at {float(d.jump_dV_over_V0[0]):.4f} from "
                      f"{float(d.jump_pressure_before_over_pci[0]):.3f} p_ci to "
                      f"{float(d.jump_pressure_after_over_pci[0]):.3f} p_ci"),
@@ -111,9 +114,7 @@ CLAIMS = [
     (RH30, lambda d: f"β = {d.attrs['energy_beta']:.3f} ± {d.attrs['energy_beta_stderr']:.4f}"),
     (RH30, lambda d: f"smallest brute-force gap {np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
     (P110, lambda d: f"{d.attrs['n_steps']:,} steps, {d.attrs['n_jumps']} jumps, "
-                     f"{d.attrs['stats_factorizations']:,}\n  factorisations "
-                     f"({d.attrs['stats_factorizations'] / d.attrs['n_steps']:.1f} per step), "
-                     f"{_wall(d):,.0f} s"),
+                     + _cost(d, 1)),
     (P110, lambda d: f"first jump at ΔV/V₀ = {float(d.jump_dV_over_V0[0]):.4f} from "
                      f"{float(d.jump_pressure_before_over_pci[0]):.5f} p_ci\n  to "
                      f"{float(d.jump_pressure_after_over_pci[0]):.5f} p_ci"),
