@@ -11,10 +11,10 @@ step and against the floor) and writes ``benchmarks/results/collapse.json``
 Usage::
 
     mpiexec -n 2 python benchmarks/collapse.py [--levels 5 6] [--slenderness 110]
-        [--target 0.9] [--corrector newton_krylov chord]
+        [--target 0.9] [--corrector newton_krylov chord] [--predictor secant tangent]
 
-Each corrector (``collapse.corrector``) runs in turn at every level; a row is kept per
-(level, R/h, target, corrector, ranks).
+Each corrector (``collapse.corrector``) and predictor (``collapse.predictor``) runs in
+turn at every level; a row is kept per (level, R/h, target, corrector, predictor, ranks).
 """
 
 from __future__ import annotations
@@ -47,38 +47,41 @@ def main() -> None:
     ap.add_argument("--target", type=float, default=0.9)
     ap.add_argument("--corrector", nargs="+", default=["newton_krylov"],
                     choices=["newton_krylov", "chord"])
+    ap.add_argument("--predictor", nargs="+", default=["tangent"],
+                    choices=["secant", "tangent"])
     ap.add_argument("--out", default=os.path.join(HERE, "results", "collapse.json"))
     args = ap.parse_args()
     mpi = MPI.COMM_WORLD
 
     def key(r):
+        # rows written before an option existed ran with what was then the only choice
         return (r["level"], r["slenderness"], r["target"], r.get("corrector", "chord"),
-                r["ranks"])
+                r.get("predictor", "secant"), r["ranks"])
 
-    done = {(lv, args.slenderness, args.target, c, mpi.size)
-            for lv in args.levels for c in args.corrector}
+    runs = [(lv, c, p) for lv in args.levels for c in args.corrector for p in args.predictor]
+    done = {(lv, args.slenderness, args.target, c, p, mpi.size) for lv, c, p in runs}
     rows = [r for r in read_rows(args.out) if key(r) not in done]
-    head = (f"{'corrector':>13} {'level':>5} {'dofs':>7} {'ranks':>5} {'R/h':>5} "
+    head = (f"{'corrector':>13} {'predictor':>9} {'level':>5} {'dofs':>7} {'ranks':>5} {'R/h':>5} "
             f"{'target':>6} {'wall s':>8} {'steps':>5} {'jumps':>5} {'Newton':>6} "
             f"{'factor':>6} {'fact/step':>9} "
             f"{'t_fact s':>8} {'wall/fact':>9} {'reached':>7}")
     if mpi.rank == 0:
         print(head, flush=True)
-    for level, corrector in [(lv, c) for lv in args.levels for c in args.corrector]:
+    for level, corrector, predictor in runs:
         cfg = load_config(os.path.join(ROOT, "examples", "collapse.toml"), [
             f"mesh.level={level}", f"shell.slenderness={args.slenderness}",
             f"collapse.target={args.target}", f"collapse.save_at=[{args.target}]",
-            f'collapse.corrector="{corrector}"'])
+            f'collapse.corrector="{corrector}"', f'collapse.predictor="{predictor}"'])
         # the run's checkpoint (per-step records) goes beside it, one name per target, so
         # that a run to another target does not overwrite a kept one
         out = os.path.join(HERE, "results",
-                           f"collapse_level{level}_{corrector}_to{args.target:g}.nc")
+                           f"collapse_level{level}_{corrector}_{predictor}_to{args.target:g}.nc")
         ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, out)
         t_fact = one_factorization(level, args.slenderness)
         if mpi.rank == 0:
             a = ds.attrs
             steps = int(a["n_steps"])
-            row = {"corrector": corrector, "level": level, "dofs": int(a["n_dofs"]),
+            row = {"corrector": corrector, "predictor": predictor, "level": level, "dofs": int(a["n_dofs"]),
                    "ranks": mpi.size,
                    "slenderness": args.slenderness, "target": args.target,
                    "wall_s": float(a["wall_time_s"]), "steps": steps,
@@ -91,7 +94,7 @@ def main() -> None:
                    "first_jump_p_over_pci": float(a["p_c_over_pci"]),
                    "commit": provenance()["git_commit"]}
             rows.append(row)
-            print(f"{corrector:>13} {level:5d} {row['dofs']:7d} {mpi.size:5d} "
+            print(f"{corrector:>13} {predictor:>9} {level:5d} {row['dofs']:7d} {mpi.size:5d} "
                   f"{args.slenderness:5.0f} {args.target:6.2f} {row['wall_s']:8.1f} "
                   f"{steps:5d} {row['jumps']:5d} "
                   f"{row['newton']:6d} {row['factorizations']:6d} "

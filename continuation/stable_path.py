@@ -82,6 +82,7 @@ log = logging.getLogger(__name__)
 
 JUMP_METHODS = ("trust_region", "pseudo_transient")
 CORRECTORS = ("newton_krylov", "chord")
+PREDICTORS = ("secant", "tangent")
 #: relative tolerance of the GMRES solves of the Newton-Krylov corrector (preconditioned
 #: residual); -path_nk_ksp_rtol.  Along the nearly free mode of a dimple on a thin sphere
 #: (R/h = 110, level 5, just after the first jump) the error a correction keeps is its
@@ -97,6 +98,18 @@ NK_FAST = 0.1
 #: free mode of a sliding dimple the third correction is often the largest, and the
 #: fourth converges (an iteration here costs an assembly and a few solves)
 NK_WANDER = 4
+#: new factorisations within one Newton-Krylov correction that still let the step grow.
+#: After the first jump at level 5, R/h = 110, nearly every step needed one (GMRES with
+#: the factorisation of the last state failed at the second iterate), so that steps that
+#: might only grow without one stayed at 1e-4 in dV/V0 for hundreds of steps
+NK_GROW_REFRESHES = 1
+#: largest mismatch, relative to the work of the step, between the change of the
+#: Lagrangian over a step and its trapezoidal work ``(p_old + p_new) dmu / 2``
+#: (``p = dL/dmu``).  Along one branch the mismatch is ``dmu^3 (d^3 L/dmu^3) / 12`` (and
+#: stays small up to a fold, where ``p`` has a square-root singularity); a step whose
+#: Newton converged past a fold onto another stable branch has lost the energy of the
+#: jump it skipped, and is rejected (shorter steps then find the fold and the jump)
+WORK_MISMATCH = 0.25
 #: Newton-Krylov iterations above ``newton_target_it`` that still let the step grow: an
 #: iteration is an assembly and a few solves, not a factorisation, and the fewer, longer
 #: steps pay for it (each step ends with a factorisation)
@@ -152,6 +165,12 @@ class StablePathOptions:
     newton_max_it, newton_target_it, newton_stol
         Corrector limits; convergence when the weighted norm of the
         correction is below ``newton_stol``.
+    predictor
+        ``"secant"`` (default): the secant through the last two accepted states
+        (the last state after a jump).  ``"tangent"``: the branch tangent
+        ``dw/dmu = -J^{-1} dF/dmu`` at the last state (one solve with its
+        factorisation), with the quadratic term that makes the prediction pass
+        through the state before it (Hermite; the tangent alone after a jump).
     corrector
         ``"newton_krylov"`` (default): Newton with the tangent assembled at every
         iterate and solved by GMRES preconditioned with the factorisation in hand
@@ -194,6 +213,7 @@ class StablePathOptions:
     newton_max_it: int = 8
     newton_target_it: int = 3
     newton_stol: float = 1e-9
+    predictor: str = "secant"
     corrector: str = "newton_krylov"
     krylov_max_it: int = 30
     chord_rate: float = 0.5
@@ -227,6 +247,9 @@ class StablePathOptions:
         _check(self.jump_method in JUMP_METHODS,
                f"collapse jump_method must be one of {', '.join(JUMP_METHODS)}, "
                f"got {self.jump_method!r}")
+        _check(self.predictor in PREDICTORS,
+               f"collapse predictor must be one of {', '.join(PREDICTORS)}, "
+               f"got {self.predictor!r}")
         _check(self.corrector in CORRECTORS,
                f"collapse corrector must be one of {', '.join(CORRECTORS)}, "
                f"got {self.corrector!r}")
@@ -239,6 +262,7 @@ class PathStats:
     factorizations: int = 0
     newton_iterations: int = 0
     rejected_steps: int = 0
+    skipped_jumps: int = 0      # steps rejected by the work test (WORK_MISMATCH)
     descent_iterations: int = 0
     krylov_iterations: int = 0      # GMRES iterations of the Newton-Krylov corrector
     pattern_rebuilds: int = 0
@@ -354,6 +378,8 @@ class StablePath:
         self._carry: str | None = None
         self._carry_skip = self._carry_stalls = 0
         self._version = None
+        self._tangent: PETSc.Vec | None = None     # dw/dmu at the accepted state
+        self._work_ref: tuple[float, float] | None = None   # (L, dL/dmu) there
         self._refresh(self.w)
 
     # ------------------------------------------------------------ state
@@ -383,6 +409,7 @@ class StablePath:
         self._version = None
         self._refresh(self.w, force=True)
         self._carry = "near" if self.step > 0 else None
+        self._forget_state()
 
     def done(self) -> bool:
         return self.sign * (self.target - self.mu) <= 1e-12 * max(1.0, abs(self.target))
@@ -620,22 +647,18 @@ class StablePath:
         """The corrector: Newton-Krylov, or carried chord iterations first and
         Newton when they stall.  Returns (converged, iterations, index, carried)."""
         if self.opts.corrector == "newton_krylov":
-            if self._carry is not None and (self._carry != "exact" or self._fact is None):
+            if self._carry is not None:
                 # as for the chord: the preconditioner of the first trial after an
                 # accepted state is a factorisation at that state, so that a resumed
                 # run repeats the uninterrupted one
-                self._factor(self.w, self.mu)
+                self._factor_state()
             self._carry = None
             ok, its, index = self._newton_krylov(w, mu)
             return ok, its, index, True
         if self._carry_skip > 0:
             self._carry_skip -= 1
         elif self.opts.carry_max_it and self._carry:
-            if self._carry != "exact" or self._fact is None:
-                # the last factorisation was one correction away from the accepted
-                # state (Newton, descent) or is gone (new contact pattern, resume): redo
-                # it at the state, so that a resumed run repeats the uninterrupted one
-                self._factor(self.w, self.mu)
+            self._factor_state()
             self._carry = None
             ok, its, index = self._carried(w, mu)
             if ok:
@@ -651,12 +674,74 @@ class StablePath:
         ok, its, index = self._newton(w, mu)
         return ok, its, index, False
 
+    def _factor_state(self) -> None:
+        """Make the factorisation in hand that of the accepted state.
+
+        The last factorisation may be one correction away from the state (Newton,
+        descent) or gone (new contact pattern, resume): it is redone at the state, so
+        that a resumed run repeats the uninterrupted one."""
+        if self._carry != "exact" or self._fact is None:
+            self._factor(self.w, self.mu)
+            self._carry = "exact"
+
+    def _forget_state(self) -> None:
+        """Drop what was computed at the accepted state (a new one, or a resume)."""
+        if self._tangent is not None:
+            self._tangent.destroy()
+        self._tangent = None
+        self._work_ref = None
+
+    def _branch_tangent(self) -> PETSc.Vec:
+        """``dw/dmu = -J^{-1} dF/dmu`` at the accepted state (one solve with its
+        factorisation; kept for the retries of the step)."""
+        if self._tangent is None:
+            self._factor_state()
+            g = self.prob.create_vec()
+            self.prob.dF_dmu(self.w, self.mu, g)
+            self._tangent = g.duplicate()
+            self._fact.solve(g, self._tangent)
+            self._tangent.scale(-1.0)
+            g.destroy()
+        return self._tangent
+
     def _predict(self, mu_new: float) -> PETSc.Vec:
+        """The predictor at ``mu_new`` (``predictor`` option)."""
         w = self.w.copy()
-        if self.w_prev is not None and self.mu_prev is not None and self.mu != self.mu_prev:
-            w.axpy((mu_new - self.mu) / (self.mu - self.mu_prev), self.w)
-            w.axpy(-(mu_new - self.mu) / (self.mu - self.mu_prev), self.w_prev)
+        h = mu_new - self.mu
+        secant = self.w_prev is not None and self.mu_prev is not None and self.mu != self.mu_prev
+        if self.opts.predictor == "tangent":
+            t = self._branch_tangent()
+            w.axpy(h, t)
+            if secant:
+                # w + h t + a h^2 through the state before: a = (w_prev - w - d t) / d^2
+                d = self.mu_prev - self.mu
+                r = (h / d) ** 2
+                w.axpy(r, self.w_prev)
+                w.axpy(-r, self.w)
+                w.axpy(-r * d, t)
+        elif secant:
+            w.axpy(h / (self.mu - self.mu_prev), self.w)
+            w.axpy(-h / (self.mu - self.mu_prev), self.w_prev)
         return w
+
+    def _skips_jump(self, w: PETSc.Vec, mu: float) -> bool:
+        """Whether the converged state ``w`` at ``mu`` fails the work test
+        (:data:`WORK_MISMATCH`): a step onto another branch, over a jump.
+
+        Judged only above the round-off of the Lagrangian (:data:`L_RESOLUTION`)."""
+        if self._work_ref is None:
+            self._work_ref = (self.lagrangian(self.w, self.mu), self._dL_dmu(self.w, self.mu))
+        L0, p0 = self._work_ref
+        L1, p1 = self.lagrangian(w, mu), self._dL_dmu(w, mu)
+        work = 0.5 * (p0 + p1) * (mu - self.mu)
+        mismatch = abs(L1 - L0 - work)
+        floor = L_RESOLUTION * max(abs(L0), abs(L1))
+        if mismatch <= max(WORK_MISMATCH * abs(work), floor):
+            return False
+        self.stats.skipped_jumps += 1
+        log.info("step to mu = %.10g rejected: the Lagrangian changed by %.6g, the work was "
+                 "%.6g (a jump skipped)", mu, L1 - L0, work)
+        return True
 
     # ------------------------------------------------------------ the path
     def run(self) -> Iterator[PathPoint | JumpRecord]:
@@ -680,7 +765,8 @@ class StablePath:
                         ok, its, index = self._newton(w, mu_new)
                         carried = False
                 far = self.distance(w, w_pred) > o.max_correction
-                if ok and index == 0 and not far:
+                skipped = ok and index == 0 and not far and self._skips_jump(w, mu_new)
+                if ok and index == 0 and not far and not skipped:
                     log.info("step %d: mu = %.10g, %d Newton iterations, %d factorisations",
                              self.step + 1, mu_new, its, self.stats.factorizations - f0)
                     w_pred.destroy()
@@ -688,8 +774,8 @@ class StablePath:
                     yield self._point(its, f0, False)
                     break
                 self.stats.rejected_steps += 1
-                log.info("rejected mu = %.10g (converged %s, index %d, far %s), dmu %.3g",
-                         mu_new, ok, index, far, self.dmu)
+                log.info("rejected mu = %.10g (converged %s, index %d, far %s, skipped jump "
+                         "%s), dmu %.3g", mu_new, ok, index, far, skipped, self.dmu)
                 if self.dmu > o.dmu_min * (1.0 + 1e-9) and abs(mu_new - self.mu) > o.dmu_min:
                     self.dmu = max(self.dmu * (0.5 if ok else 0.25), o.dmu_min)
                     w.destroy()
@@ -706,12 +792,12 @@ class StablePath:
                     far = self.distance(w, w_pred) > o.max_correction
                     log.info("patient Newton-Krylov at mu = %.10g: converged %s, index %d",
                              mu_new, ok, index)
-                    if ok and index == 0 and not far:
+                    if ok and index == 0 and not far and not self._skips_jump(w, mu_new):
                         w_pred.destroy()
                         self._accept(w, mu_new, its, jumped=False, carried=True)
                         yield self._point(its, f0, False)
                         break
-                start = w if (ok and index > 0 and not far) else w_pred
+                start = w if (ok and index > 0 and not far and not skipped) else w_pred
                 jump = self._jump(start, mu_new)
                 w.destroy()
                 if jump is None:       # no instability: the descent came back
@@ -729,6 +815,7 @@ class StablePath:
         # every path to here ends with a factorisation at the accepted state (carried
         # chord) or within the last Newton correction of it
         self._carry = "exact" if carried else "near"
+        self._forget_state()
         if self.w_prev is not None:
             self.w_prev.destroy()
         self.w_prev, self.mu_prev = (None, None) if jumped else (self.w, self.mu)
@@ -739,9 +826,11 @@ class StablePath:
         if jumped:
             self.dmu = max(min(o.restart_dmu, o.dmu_max), o.dmu_min)
         elif carried and o.corrector == "newton_krylov":
-            if its <= o.newton_target_it + NK_GROW_SLACK and self._nk_refreshes == 0:
+            if (its <= o.newton_target_it + NK_GROW_SLACK
+                    and self._nk_refreshes <= NK_GROW_REFRESHES):
                 self.dmu = min(self.dmu * o.grow, o.dmu_max)
-            elif its > o.newton_target_it + NK_GROW_SLACK or self._nk_refreshes > 1:
+            elif (its > o.newton_target_it + NK_GROW_SLACK
+                  or self._nk_refreshes > NK_GROW_REFRESHES):
                 self.dmu = max(self.dmu * 0.7, o.dmu_min)
         elif carried:
             if its <= o.carry_max_it // 2:

@@ -54,6 +54,9 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      restart_step = 0.001    first step after a jump
                      grow = 1.6              step growth after an easy step
                      newton_max_it = 12, newton_target_it = 4, newton_stol = 1e-8
+                     predictor = "secant"    or "tangent" (the branch tangent with
+                                             the Hermite term; continuation.
+                                             stable_path)
                      corrector = "newton_krylov"   Newton with GMRES preconditioned
                                              by the factorisation in hand, or
                                              "chord" (continuation.stable_path)
@@ -116,7 +119,8 @@ SCHEMA: dict[str, dict[str, object]] = {
                      "target": "", "target_value": math.nan, "checkpoint_interval": 120.0},
     "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-4, "step_max": 0.02,
                  "restart_step": 0.001, "grow": 1.6, "newton_max_it": 12,
-                 "newton_target_it": 4, "newton_stol": 1e-8, "corrector": "newton_krylov",
+                 "newton_target_it": 4, "newton_stol": 1e-8, "predictor": "secant",
+                 "corrector": "newton_krylov",
                  "krylov_max_it": 30, "chord_rate": 0.5, "carry_max_it": 16, "max_correction": 2.0,
                  "jump_method": "trust_region", "kick": 0.05, "descent_max_it": 400,
                  "contact": True, "contact_stiffness": 1000.0, "contact_range": 2.0,
@@ -135,7 +139,8 @@ UNHASHED = {("continuation", "checkpoint_interval")}
 #: finished sweep points of older configs keep their hashes (the code version that made a
 #: result is recorded by its provenance, not by the hash)
 LATER_KEYS = {("continuation", "eig_step_factor"): 2.0,
-              ("collapse", "corrector"): "chord", ("collapse", "krylov_max_it"): 30}
+              ("collapse", "corrector"): "chord", ("collapse", "krylov_max_it"): 30,
+              ("collapse", "predictor"): "secant"}
 
 SHAPES = ("events", "all", "none")
 #: documented ranges of the shell (module docstring): R/h and the degree of orthotropy
@@ -371,7 +376,7 @@ def collapse_config(c: dict) -> CollapseConfig:
         path = StablePathOptions(
             dmu=c["step"], dmu_min=c["step_min"], dmu_max=c["step_max"], grow=c["grow"],
             newton_max_it=c["newton_max_it"], newton_target_it=c["newton_target_it"],
-            newton_stol=c["newton_stol"], corrector=c["corrector"],
+            newton_stol=c["newton_stol"], predictor=c["predictor"], corrector=c["corrector"],
             krylov_max_it=c["krylov_max_it"], chord_rate=c["chord_rate"],
             carry_max_it=c["carry_max_it"], max_correction=c["max_correction"], kick=c["kick"],
             descent_max_it=c["descent_max_it"], jump_method=c["jump_method"],

@@ -80,17 +80,19 @@ def test_subcritical_branch_point_jump():
 
 
 @pytest.mark.mpi
-def test_no_jump_without_instability():
+@pytest.mark.parametrize("predictor", ["secant", "tangent"])
+def test_no_jump_without_instability(predictor):
     """Stepping the snap spring only on its stable left branch: no jump, and
     resuming from the saved state gives the same points."""
     k = 0.5
     prob = snap_spring(k)
     x0 = _left_well(k, -2.0)
     w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
-    path, points, jumps = _trace(prob, w0, -2.0, 0.0, dmu=0.05, dmu_max=0.2)
+    path, points, jumps = _trace(prob, w0, -2.0, 0.0, dmu=0.05, dmu_max=0.2,
+                                 predictor=predictor)
     assert not jumps and abs(points[-1][0]) < 1e-12
     # resume after 5 points from their state: identical remainder
-    opts = StablePathOptions(dmu=0.05, dmu_max=0.2)
+    opts = StablePathOptions(dmu=0.05, dmu_max=0.2, predictor=predictor)
     first = StablePath(prob, w0, -2.0, 0.0, opts)
     it = first.run()
     for _ in range(5):
@@ -106,10 +108,71 @@ def test_no_jump_without_instability():
         assert m1 == m2 and np.abs(x1 - x2).max() < 1e-13
 
 
+# step limits and correctors with which Newton, on a grown step past the fold, converges
+# onto the other well (index 0, within max_correction of the predictor): without the
+# work test these runs report no jump (checked below)
+SKIPPING = [("secant", "newton_krylov", 0.2), ("secant", "chord", 1.0),
+            ("tangent", "newton_krylov", 1.0), ("tangent", "chord", 1.0)]
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(("predictor", "corrector", "dmu_max"), SKIPPING)
+def test_a_step_over_the_fold_is_caught_by_the_work_test(predictor, corrector, dmu_max,
+                                                       monkeypatch):
+    """The change of the Lagrangian over an accepted step must match the work
+    ``(p_old + p_new) dmu / 2`` (``WORK_MISMATCH``): a step onto the other well
+    has lost the energy of the jump it skipped.  With the test the jump is found
+    at the fold; with it switched off the same runs step over it."""
+    k = 0.5
+    prob = snap_spring(k)
+    x0 = _left_well(k, -2.0)
+    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
+    xs = -math.sqrt((1 - k) / 3)
+    ys = xs + (xs**3 - xs) / k
+    kw = dict(dmu=0.05, dmu_min=1e-7, dmu_max=dmu_max, restart_dmu=0.05,
+              predictor=predictor, corrector=corrector)
+    path, points, jumps = _trace(prob, w0, -2.0, 2.0, **kw)
+    assert len(jumps) == 1 and abs(jumps[0].mu - ys) < 1e-6 and jumps[0].energy_drop > 0
+    assert path.stats.skipped_jumps >= 1
+    for mu, x, _ in points:
+        assert 3 * x[0] ** 2 > 1 - k and abs(x[1] - mu) < 1e-12
+        assert (x[0] < 0) == (mu <= ys + 1e-9)      # left well up to the fold, then right
+    monkeypatch.setattr(stable_path, "WORK_MISMATCH", math.inf)
+    path, points, jumps = _trace(prob, w0, -2.0, 2.0, **kw)
+    assert not jumps and path.stats.skipped_jumps == 0
+    assert any(x[0] > 0 for _, x, _ in points)      # in the right well all the same
+
+
+@pytest.mark.mpi
+def test_tangent_predictor_is_third_order_and_secant_second():
+    """On the snap spring's left branch the prediction error of the tangent
+    predictor (Hermite through the state before) falls like h^3, that of the
+    secant like h^2 (the exact branch: the root of the cubic)."""
+    k = 0.5
+    prob = snap_spring(k)
+
+    def state(y):
+        x = _left_well(k, y)
+        return prob.vec([x, y, -k * (y - x)])
+
+    orders = {}
+    for predictor in ("secant", "tangent"):
+        errs = []
+        for h in (0.04, 0.02, 0.01):
+            path = StablePath(prob, state(-2.0 - h), -2.0 - h, 0.0,
+                              StablePathOptions(predictor=predictor))
+            path._accept(state(-2.0), -2.0, 1, jumped=False)
+            x = prob.gather(path._predict(-2.0 + h))
+            errs.append(abs(x[0] - _left_well(k, -2.0 + h)))
+        orders[predictor] = [math.log2(a / b) for a, b in zip(errs, errs[1:], strict=False)]
+    assert all(abs(q - 2.0) < 0.15 for q in orders["secant"]), orders
+    assert all(abs(q - 3.0) < 0.15 for q in orders["tangent"]), orders
+
+
 def test_options_are_validated():
     for bad in ({"dmu": -1.0}, {"dmu_min": 2.0, "dmu": 1.0}, {"grow": 1.0},
                 {"jump_method": "magic"}, {"newton_max_it": 0}, {"kick": float("nan")},
-                {"corrector": "gmres"}, {"krylov_max_it": 0}):
+                {"corrector": "gmres"}, {"krylov_max_it": 0}, {"predictor": "cubic"}):
         with pytest.raises(OptionsError):
             StablePathOptions(**bad)
 
