@@ -81,8 +81,8 @@ def main() -> None:
         if mpi.rank == 0:
             a = ds.attrs
             steps = int(a["n_steps"])
-            row = {"corrector": corrector, "predictor": predictor, "level": level, "dofs": int(a["n_dofs"]),
-                   "ranks": mpi.size,
+            row = {"corrector": corrector, "predictor": predictor, "level": level,
+                   "dofs": int(a["n_dofs"]), "ranks": mpi.size,
                    "slenderness": args.slenderness, "target": args.target,
                    "wall_s": float(a["wall_time_s"]), "steps": steps,
                    "jumps": int(a["n_jumps"]), "newton": int(a["stats_newton_iterations"]),

@@ -166,11 +166,14 @@ class StablePathOptions:
         Corrector limits; convergence when the weighted norm of the
         correction is below ``newton_stol``.
     predictor
-        ``"secant"`` (default): the secant through the last two accepted states
-        (the last state after a jump).  ``"tangent"``: the branch tangent
-        ``dw/dmu = -J^{-1} dF/dmu`` at the last state (one solve with its
-        factorisation), with the quadratic term that makes the prediction pass
-        through the state before it (Hermite; the tangent alone after a jump).
+        ``"tangent"`` (default): the branch tangent ``dw/dmu = -J^{-1} dF/dmu``
+        at the last state (one solve with its factorisation), with the
+        quadratic term that makes the prediction pass through the state before
+        it (Hermite; the tangent alone after a jump): error O(dmu^3).
+        ``"secant"``: the secant through the last two accepted states (the last
+        state after a jump): error O(dmu^2).  On the level-5 sphere at
+        R/h = 110 after its first jump the tangent took 10 steps and 53 s where
+        the secant took 16 and 101 s (docs/collapse.md, "Speed").
     corrector
         ``"newton_krylov"`` (default): Newton with the tangent assembled at every
         iterate and solved by GMRES preconditioned with the factorisation in hand
@@ -213,7 +216,7 @@ class StablePathOptions:
     newton_max_it: int = 8
     newton_target_it: int = 3
     newton_stol: float = 1e-9
-    predictor: str = "secant"
+    predictor: str = "tangent"
     corrector: str = "newton_krylov"
     krylov_max_it: int = 30
     chord_rate: float = 0.5

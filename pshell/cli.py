@@ -18,6 +18,7 @@ import argparse
 import logging
 import math
 import os
+import signal
 import sys
 
 from pshell.errors import InputError, SolveError
@@ -752,6 +753,9 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0]] + petsc_args)
+    # PETSc's handler turns a closed pipe (``pshell info X | head``) into an error report
+    # and MPI_Abort; a command-line tool just stops there
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     if _rank() == 0:
         logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                             format="%(name)s: %(message)s")

@@ -54,8 +54,8 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      restart_step = 0.001    first step after a jump
                      grow = 1.6              step growth after an easy step
                      newton_max_it = 12, newton_target_it = 4, newton_stol = 1e-8
-                     predictor = "secant"    or "tangent" (the branch tangent with
-                                             the Hermite term; continuation.
+                     predictor = "tangent"   the branch tangent with the Hermite
+                                             term, or "secant" (continuation.
                                              stable_path)
                      corrector = "newton_krylov"   Newton with GMRES preconditioned
                                              by the factorisation in hand, or
@@ -119,7 +119,7 @@ SCHEMA: dict[str, dict[str, object]] = {
                      "target": "", "target_value": math.nan, "checkpoint_interval": 120.0},
     "collapse": {"target": 0.9, "step": 0.002, "step_min": 1e-4, "step_max": 0.02,
                  "restart_step": 0.001, "grow": 1.6, "newton_max_it": 12,
-                 "newton_target_it": 4, "newton_stol": 1e-8, "predictor": "secant",
+                 "newton_target_it": 4, "newton_stol": 1e-8, "predictor": "tangent",
                  "corrector": "newton_krylov",
                  "krylov_max_it": 30, "chord_rate": 0.5, "carry_max_it": 16, "max_correction": 2.0,
                  "jump_method": "trust_region", "kick": 0.05, "descent_max_it": 400,

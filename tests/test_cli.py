@@ -230,3 +230,13 @@ def test_an_os_error_is_one_line_from_rank_0(monkeypatch, capsys):
         assert err == ["pshell: error: out.nc: No space left on device"]
     else:
         assert err == []
+
+
+def test_a_closed_pipe_ends_the_command_quietly():
+    """``pshell info X | head -1``: the reader goes away after one line; PETSc's signal
+    handler used to turn the SIGPIPE into an error report and MPI_Abort."""
+    merged = os.path.join(ROOT, "docs", "sweeps", "phase", "sweep.nc")
+    r = subprocess.run(f"'{sys.executable}' -m pshell info '{merged}' | head -1", shell=True,
+                       capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=300)
+    assert r.stdout.startswith("collapse sweep phase") and r.stdout.count("\n") == 1
+    assert "PETSC ERROR" not in r.stderr and "MPI_ABORT" not in r.stderr, r.stderr

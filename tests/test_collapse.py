@@ -164,8 +164,10 @@ def test_results_converge_as_the_contact_stiffness_grows(tmp_path):
     table = {k: dict(v) for k, v in SMALL.items()}
     # the bounds below were set on the state the chord corrector reaches at 0.45 (this
     # level-2 path picks its indentations at its jumps, and the Newton-Krylov path
-    # reaches another state, more deeply in contact): the run is pinned to it
-    table["collapse"] = {"target": 0.45, "save_at": [0.45], "corrector": "chord"}
+    # reaches another state, more deeply in contact, and so does the tangent predictor):
+    # the run is pinned to it
+    table["collapse"] = {"target": 0.45, "save_at": [0.45], "corrector": "chord",
+                         "predictor": "secant"}
     cfg = build_config(table)
     comm = PETSc.COMM_SELF
     ds, shapes = run_collapse(cfg, comm, str(tmp_path / "c.nc"))

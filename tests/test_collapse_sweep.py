@@ -91,7 +91,9 @@ def test_merged_collapse_sweep(sweep):
         assert ds.attrs["sweep_kind"] == "collapse" and ds.attrs["n_done"] == 2
         assert (ds.status.values == 1).all()
         grid = ds.dV_over_V0.values
-        np.testing.assert_allclose(grid, 0.005 * np.arange(1, 13), atol=1e-12)
+        # 0.0005 steps below 0.05 (the rise and the first peak), then 0.005 to the target
+        want = np.r_[0.0005 * np.arange(1, 100), 0.05, 0.055, 0.06]
+        np.testing.assert_allclose(grid, want, atol=1e-12)
         assert ds.energy_total.dims == ("lam", "slenderness", "dV_over_V0")
         assert ds.pressure_over_pci.dims == ("lam", "slenderness", "dV_over_V0")
         names = sorted(os.listdir(os.path.join(out, "points")))
@@ -180,7 +182,10 @@ def test_removed_point_shows_as_missing(sweep, tmp_path):
     ref = ds.sel(lam=0.5, slenderness=30.0)
     np.testing.assert_array_equal(kept.energy_total.values, ref.energy_total.values)
     text = format_sweep(m)
-    assert "done 1, failed 0, missing 1" in text and "missing" in text.splitlines()[-1]
+    assert "done 1, failed 0, missing 1" in text
+    # the table lists only run points; the missing ones follow, per lam, by R/h
+    assert text.splitlines()[-2:] == ["  missing (R/h):", "    lambda 2: 30"]
+    assert sum(line.split()[2:3] == ["done"] for line in text.splitlines()) == 1
     from pshell.sweeps.merge import combine_sweeps
 
     both = combine_sweeps([m, ds])  # the done point of the second fills the missing one

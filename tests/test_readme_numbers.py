@@ -140,12 +140,15 @@ def test_collapse_benchmark_is_the_file():
     import json
 
     rows = []
-    for name in ("collapse.json", "collapse_patient.json", "collapse_descent.json"):
+    for name in ("collapse.json", "collapse_patient.json", "collapse_descent.json",
+                 "collapse_predictor.json"):
         with open(os.path.join(ROOT, "benchmarks", "results", name)) as fh:
             rows += json.load(fh)["rows"]
     text = _flat(_readme())
     for r in rows:
-        cells = [r["corrector"], r["level"], r["dofs"], r["ranks"], f"{r['target']:g}",
+        # the predictor column exists only in the tables of runs that compare predictors
+        cells = [r["corrector"], *([r["predictor"]] if "predictor" in r else []),
+                 r["level"], r["dofs"], r["ranks"], f"{r['target']:g}",
                  f"{r['wall_s']:.1f}", r["steps"], r["jumps"], r["newton"],
                  r["factorizations"], f"{r['factorizations_per_step']:.2f}",
                  f"{r['t_fact_s']:.3f}"]

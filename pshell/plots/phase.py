@@ -13,9 +13,10 @@ Both are drawn on the plane of the degree of orthotropy ``λ = E_z / E_m``
 * :func:`plot_gallery`: one small 3-D panel per finished point with its final
   shape (read from the point files the sweep names, ``final_points``,
   ``triangles``, ``final_radial_displacement``), coloured by the radial
-  displacement over the thickness on one shared diverging scale, seen from
-  where its deepest indentation came from (looking into it); rows are ``R/h`` (largest on top, as
-  on the phase diagram), columns ``λ``.
+  displacement over the radius (u/R, comparable across R/h) on one shared
+  diverging scale, seen from where its deepest indentation came from (looking
+  into it); rows are ``R/h`` (largest on top, as on the phase diagram),
+  columns ``λ``.
 
 Other sweep axes must be fixed first (:func:`grid`; ``--sel DIM=VALUE``).
 No MPI: rank 0 draws.
@@ -283,6 +284,8 @@ def plot_gallery(ds, path: str, folder: str) -> None:
             got = load_shape(folder, str(ds.point_file.values[i, j]))
             if got is not None:
                 pts, tris, c, axis, d = got
+                # u/R (not u/h): one colour scale that compares the shells of every R/h
+                c = c / rh[i]
                 d = None if d is None else view_frame(axis) @ d
                 shapes[i, j] = (*shape_faces(pts, tris, c, axis), c, d)
     values = [s[2] for s in shapes.values()]
@@ -320,7 +323,7 @@ def plot_gallery(ds, path: str, folder: str) -> None:
     cax = fig.add_axes([right + 0.25 / W, bottom + 0.15 * (top - bottom), 0.15 / W,
                         0.7 * (top - bottom)])
     fig.colorbar(ScalarMappable(norm=norm, cmap=plt.get_cmap(CMAP)), cax=cax,
-                 label="radial displacement / h")
+                 label="radial displacement / R")
     fig.suptitle(f"{ds.attrs.get('title', 'pshell sweep')}: final shapes\n{_subtitle(ds)}",
                  fontsize=10)
     _save(fig, plt, path)

@@ -28,8 +28,9 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``error``                  why a failed point failed
 ``point_file``             the point's file, relative to the merged file's folder
 
-and on the common grid ``dV_over_V0`` (:data:`GRID_STEP`, ``GRID_STEP`` ...
-the largest target of the sweep) the curves ``energy_total``
+and on the common grid ``dV_over_V0`` (:func:`dv_grid`: steps of
+:data:`FINE_STEP` up to :data:`FINE_TOP`, then :data:`GRID_STEP` up to the
+largest target of the sweep) the curves ``energy_total``
 (U = membrane + bending + contact) and ``pressure_over_pci``, linearly
 interpolated from each run's steps, NaN outside its range and for points
 that are not done.  Jumps are at (nearly) fixed volume, so the interpolation
@@ -52,6 +53,10 @@ from pshell.sweeps.spec import SweepSpec
 
 #: spacing of the common ΔV/V0 grid of the merged curves
 GRID_STEP = 0.005
+#: finer spacing below :data:`FINE_TOP`: the quadratic rise and the first energy peak
+#: (ΔV/V0 ≈ 0.01-0.04) must show on the log-log energy plots
+FINE_STEP = 0.0005
+FINE_TOP = 0.05
 #: the phases of :func:`pshell.analysis.morphology.classify`
 PHASES = ("single", "double", "multiple", "none")
 
@@ -97,11 +102,17 @@ CURVES = {
 
 
 def dv_grid(spec: SweepSpec) -> np.ndarray:
-    """The common ΔV/V0 grid: ``GRID_STEP, 2 GRID_STEP, ...`` up to the largest
-    target of the sweep's points (included, rounded up to the grid)."""
+    """The common ΔV/V0 grid: ``FINE_STEP, 2 FINE_STEP, ...`` below ``FINE_TOP``, then
+    ``FINE_TOP, FINE_TOP + GRID_STEP, ...`` up to the largest target of the sweep's
+    points (included, rounded up to the grid)."""
     top = max(p.config.collapse.target for p in spec.points)
-    n = max(1, math.ceil(top / GRID_STEP - 1e-9))
-    return np.round(GRID_STEP * np.arange(1, n + 1), 12)
+    fine = FINE_STEP * np.arange(1, round(FINE_TOP / FINE_STEP))
+    fine = fine[fine < top + FINE_STEP - 1e-9]
+    if fine.size and fine[-1] >= top - 1e-12:
+        return np.round(fine, 12)
+    n = max(0, math.ceil((top - FINE_TOP) / GRID_STEP - 1e-9))
+    coarse = FINE_TOP + GRID_STEP * np.arange(0, n + 1)
+    return np.round(np.concatenate([fine, coarse]), 12)
 
 
 def _read_point(path: str):
@@ -267,7 +278,10 @@ def select_points(ds, selections: list[str]):
 
 
 def format_collapse_sweep(ds) -> str:
-    """Human summary of a merged collapse sweep: counts, cost and a table per point."""
+    """Human summary of a merged collapse sweep: counts, cost, a table of the points
+    that ran (done or failed; ``most`` = the most indentations seen on the way) and
+    the missing points in one list per value of the first axis (a 40-point diagram
+    that is mostly to do stays readable)."""
     a = ds.attrs
     dims = list(ds["status"].dims)
     done = ds.status.values == 1
@@ -279,26 +293,39 @@ def format_collapse_sweep(ds) -> str:
              f"run time {np.nansum(wall):.0f} s in total"
              + (f", {np.mean(wall[done]):.0f} s per finished run" if done.any() else "")]
     head = " ".join(f"{_label(d):>11}" for d in dims)
-    lines.append(f"  {head} {'status':>7} {'phase':>8} {'N':>3} {'beta':>17} "
+    lines.append(f"  {head} {'status':>7} {'phase':>8} {'N':>3} {'most':>4} {'beta':>17} "
                  f"{'1st jump dV/V0':>14} {'p/p_ci':>8} {'level':>5} {'wall s':>7}")
-    names = ("status", "phase", "ridge_corners", "beta", "beta_stderr",
+    names = ("status", "phase", "ridge_corners", "max_indentations", "beta", "beta_stderr",
              "first_jump_dV_over_V0", "p_c_over_pci", "mesh_level", "wall_time_s")
     v = {k: ds[k].values for k in names}
+    missing: dict[str, list[str]] = {}
     for idx in np.ndindex(*ds.status.shape):
-        where = " ".join(f"{_fmt(ds[d].values[i]):>11}" for d, i in zip(dims, idx, strict=True))
         st = int(v["status"][idx])
+        if st == 0:
+            rest = ", ".join(f"{_fmt(ds[d].values[i])}"
+                             for d, i in zip(dims[1:], idx[1:], strict=True))
+            missing.setdefault(f"{_label(dims[0])} {_fmt(ds[dims[0]].values[idx[0]])}",
+                               []).append(rest)
+            continue
+        where = " ".join(f"{_fmt(ds[d].values[i]):>11}" for d, i in zip(dims, idx, strict=True))
         row = f"  {where} {('missing', 'done', 'failed')[st]:>7}"
         if st == 1:
             n = int(v["ridge_corners"][idx])
             beta = (f"{v['beta'][idx]:.3f} ± {v['beta_stderr'][idx]:.3f}"
                     if np.isfinite(v["beta"][idx]) else "-")
-            row += (f" {v['phase'][idx]:>8} {n if n >= 0 else '-':>3} {beta:>17} "
+            most = v["max_indentations"][idx]
+            most = int(most) if np.isfinite(most) and most >= 0 else "-"
+            row += (f" {v['phase'][idx]:>8} {n if n >= 0 else '-':>3} {most:>4} {beta:>17} "
                     f"{_num(v['first_jump_dV_over_V0'][idx], '.5f'):>14} "
                     f"{_num(v['p_c_over_pci'][idx], '.4f'):>8}")
         else:
-            row += f" {'-':>8} {'-':>3} {'-':>17} {'-':>14} {'-':>8}"
+            row += f" {'-':>8} {'-':>3} {'-':>4} {'-':>17} {'-':>14} {'-':>8}"
         row += f" {int(v['mesh_level'][idx]):>5} {_num(v['wall_time_s'][idx], '.0f'):>7}"
         lines.append(row)
+    if missing:
+        lines.append(f"  missing ({', '.join(_label(d) for d in dims[1:]) or 'point'}):")
+        lines += [f"    {k}: {', '.join(r for r in rest if r) or 'all'}"
+                  for k, rest in missing.items()]
     failed = np.argwhere(ds.status.values == 2)
     for idx in failed[:10]:
         where = ", ".join(f"{d}={_fmt(ds[d].values[i])}" for d, i in zip(dims, idx, strict=True))
