@@ -2,9 +2,12 @@
 
 Runs ``pshell run``'s job in this process (serially, or on the ranks it was
 started with) for every combination of the given levels, lam values, seeds
-and controls, each to its first event, and appends one JSON line per run to
-``benchmarks/results/continuation_study.jsonl`` (runs already there are
-skipped, so the study can be resumed).  ``--summary`` prints the tables.
+and controls, each to its first event, and writes one row per run to
+``benchmarks/results/continuation_study.json`` (atomically, after every run).  Runs
+already there *measured by the present code* are skipped, so the study can be resumed;
+rows of other code are dropped and measured again (:mod:`_results`).  Every row records
+its commit, date (UTC), machine, ranks and command line, as the study is built up by
+several invocations.  ``--summary`` prints the tables.
 
 Usage::
 
@@ -22,18 +25,11 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-OUT = os.path.join(HERE, "results", "continuation_study.jsonl")
+OUT = os.path.join(HERE, "results", "continuation_study.json")
 
 
 def _key(r: dict) -> tuple:
     return (r["level"], r["slenderness"], r["lam"], r["sigma"], r["seed"], r["control"])
-
-
-def _done() -> set:
-    if not os.path.exists(OUT):
-        return set()
-    with open(OUT) as fh:
-        return {_key(json.loads(line)) for line in fh if line.strip()}
 
 
 def run(args) -> None:
@@ -43,12 +39,14 @@ def run(args) -> None:
     from petsc4py import PETSc
 
     sys.path.insert(0, ROOT)
+    from _results import machine_meta, read_rows, write_rows
+
     from pshell.config import build_config
     from pshell.jobs.run import run_continuation
 
     mpi = PETSc.COMM_WORLD.tompi4py()
-    done = _done() if mpi.rank == 0 else None
-    done = mpi.bcast(done, root=0)
+    rows = read_rows(args.out) if mpi.rank == 0 else None
+    done = mpi.bcast({_key(r) for r in rows} if mpi.rank == 0 else None, root=0)
     for level in args.levels:
         for lam in args.lams:
             for seed in args.seeds:
@@ -82,17 +80,19 @@ def run(args) -> None:
                         "factorizations": int(a["stats_factorizations"]),
                         "wall_s": time.perf_counter() - t0, "ranks": mpi.size,
                         "stop_reason": a["stop_reason"]})
+                    meta = machine_meta(ranks=mpi.size)
+                    row.update({k: meta[k] for k in ("git_commit", "date", "machine",
+                                                     "command_line")})
                     print(json.dumps(row), flush=True)
-                    os.makedirs(os.path.dirname(OUT), exist_ok=True)
-                    with open(OUT, "a") as fh:
-                        fh.write(json.dumps(row) + "\n")
+                    rows.append(row)
+                    write_rows(args.out, rows, meta)
 
 
-def summary() -> None:
+def summary(path: str) -> None:
     import numpy as np
 
-    with open(OUT) as fh:
-        rows = [json.loads(line) for line in fh if line.strip()]
+    with open(path) as fh:
+        rows = json.load(fh)["rows"]
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["control"], r["slenderness"], r["lam"], r["level"], r["sigma"]),
@@ -121,9 +121,10 @@ def main() -> None:
     ap.add_argument("--slenderness", type=float, default=50.0)
     ap.add_argument("--sigma", type=float, default=0.001)
     ap.add_argument("--summary", action="store_true")
+    ap.add_argument("--out", default=OUT, help="result file (default: %(default)s)")
     args = ap.parse_args()
     if args.summary:
-        summary()
+        summary(args.out)
     else:
         run(args)
 

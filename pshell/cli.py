@@ -5,7 +5,7 @@ Single-dash options that pshell does not know (``-pshell_snes_rtol 1e-12``,
 ``-log_view``) go to PETSc.  Bad input ends with one line
 ``pshell: error: ...`` (printed by rank 0 only), exit code 2, no traceback
 and no output file; a failed solve exits with code 3.  PETSc options are checked
-before any work (:func:`pshell.options.check_petsc_options`): one that PETSc rejects,
+before any work (:func:`pshell.petsc_options.check_petsc_options`): one that PETSc rejects,
 or one under pshell's prefixes (``-pshell_``, ``-cont_``, ``-stab_``, ``-path_``)
 that the command's solvers do not read, is bad input; any other option left
 unused is reported by a warning at the end (as ``-options_left`` would).
@@ -22,7 +22,8 @@ import signal
 import sys
 
 from pshell.errors import InputError, SolveError
-from pshell.options import EIGENSOLVERS, is_number
+from pshell.options import EIGENSOLVERS
+from pshell.petsc_options import is_number
 
 EXIT_INPUT, EXIT_SOLVE = 2, 3
 
@@ -269,7 +270,7 @@ def _output_problem(path: str, ext: str) -> str | None:
 
 def _check_petsc(args, job: str | None) -> None:
     """The PETSc options of the command line, checked for ``job`` (before any work)."""
-    from pshell.options import check_petsc_options
+    from pshell.petsc_options import check_petsc_options
 
     check_petsc_options(job, getattr(args, "petsc_args", []), args.command)
 
@@ -782,7 +783,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _warn_left(petsc_args: list[str]) -> None:
     """One warning line for the PETSc options that nothing read (``-options_left``)."""
-    from pshell.options import left_options
+    from pshell.petsc_options import left_options
 
     left = left_options(petsc_args)
     if left:

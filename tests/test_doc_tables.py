@@ -24,7 +24,7 @@ Unchecked: the other rows of that history table, and the second numbers of its "
 row (109.8 s, 6.65): they are earlier runs of earlier code, in no result file.  The prose
 numbers (earlier runs, profiles) are not checked either.  ``sweep.json``,
 ``buckling_convergence.json``, ``orthotropic_buckling*.json`` and
-``continuation_study.jsonl`` are quoted by no table of docs/performance.md (the other
+``continuation_study.json`` are quoted by no table of docs/performance.md (the other
 docs quote them).
 
 :func:`test_every_table_of_the_doc_is_known` fails on a table added to the doc that is

@@ -206,3 +206,52 @@ def test_slenderness_exponents_are_the_files():
                + ", ".join(f"{x:g}" for x in r["slenderness"]) + " |")
         assert row in text, row
     assert f"({fits['1']['n']:.4f} ± {fits['1']['n_stderr']:.4f} at λ = 1)" in _flat(text)
+
+
+def _deep_shell_script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "deep_shell_table", os.path.join(ROOT, "scripts", "deep_shell_table.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_deep_shell_table_is_the_file():
+    """docs/deep_shell.md's table is what scripts/deep_shell_table.py renders from
+    docs/deep_shell_table.json, the file's exact values are what the reference gives
+    now, and the intro's level-5 minima are the file's."""
+    import json
+
+    script = _deep_shell_script()
+    with open(os.path.join(ROOT, "docs", "deep_shell_table.json")) as fh:
+        data = json.load(fh)
+    with open(os.path.join(ROOT, "docs", "deep_shell.md"), encoding="utf-8") as fh:
+        doc = fh.read()
+    shown = doc.split(script.START, 1)[1].split(script.END, 1)[0]
+    assert shown.strip() == script.table(data).strip()
+    for block in data["exact"]:
+        fresh = script.exact_block(block["slenderness"])
+        for deg, p in block["p_over_pci"].items():
+            assert fresh["p_over_pci"][deg] == pytest.approx(p, rel=1e-12), deg
+    lowest = {(r["slenderness"], r["level"]): min(v["min"] for v in r["degrees"].values())
+              for r in data["runs"]}
+    want = (f"level 5: {lowest[30.0, 5]:.4f} at R/h = 30, {lowest[50.0, 5]:.4f} at 50, "
+            f"{lowest[100.0, 5]:.4f} at 100")
+    assert want in _flat(doc)
+
+
+def test_continuation_study_table_is_the_file():
+    """docs/continuation.md's table of critical pressures is what
+    ``benchmarks/continuation_study.py --summary`` prints from its result file."""
+    out = subprocess.run([sys.executable, os.path.join("benchmarks", "continuation_study.py"),
+                          "--summary"], capture_output=True, text=True, cwd=ROOT, env=ENV,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    with open(os.path.join(ROOT, "docs", "continuation.md"), encoding="utf-8") as fh:
+        doc = fh.read()
+    head = out.stdout.splitlines()[0]
+    assert head.startswith("control")
+    shown = doc.split("```\n" + head + "\n", 1)[1].split("```", 1)[0]
+    assert (head + "\n" + shown).strip() == out.stdout.strip()

@@ -81,7 +81,7 @@ def run_continuation(cfg: RunConfig, comm: PETSc.Comm, progress=None,
     if w0 is not None:
         w0.destroy()
     if not branch.points:
-        from pshell.jobs.static import SolveError
+        from pshell.errors import SolveError
 
         raise SolveError("the unloaded state did not converge (first point of the path)")
     events = _event_modes(model, problem, branch, cfg)

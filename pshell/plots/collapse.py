@@ -13,12 +13,12 @@ window, labelled with ``β`` and its standard error.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
 from pshell.errors import InputError
 from pshell.plots.diagram import LABELS
+from pshell.plots.figure import save_figure
 
 REQUIRED = ("dV_over_V0", "pressure_over_pci", "energy_membrane", "energy_bending",
             "energy_contact")
@@ -70,22 +70,6 @@ def _title(attrs) -> str:
         if key in attrs:
             parts.append(fmt.format(attrs[key]))
     return ", ".join(parts)
-
-
-def _save(fig, plt, path: str) -> None:
-    """Write ``fig`` to ``path`` atomically in the format of its suffix."""
-    from pshell.io import atomic_path
-
-    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
-    if fmt not in fig.canvas.get_supported_filetypes():
-        plt.close(fig)
-        raise InputError(f"{path}: unsupported image format {fmt!r} (allowed: "
-                         f"{', '.join(sorted(fig.canvas.get_supported_filetypes()))})")
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=130, format=fmt)
-    finally:
-        plt.close(fig)
 
 
 def _run_curves(ds) -> list[tuple]:
@@ -201,7 +185,7 @@ def plot_energy_scaling(datasets, path: str) -> None:
     if title:
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, plt, path)
+    save_figure(fig, plt, path)
 
 
 def plot_collapse(ds, path: str, title: str | None = None, branches=(),
@@ -305,4 +289,4 @@ def plot_collapse(ds, path: str, title: str | None = None, branches=(),
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, plt, path)
+    save_figure(fig, plt, path)

@@ -62,7 +62,7 @@ def plot_diagram(ds, path: str, x: str | None = None, y: str = "pressure_over_pc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pshell.io import atomic_path
+    from pshell.plots.figure import save_figure
 
     x = x or default_x(ds)
     check_axes(ds, x, y)
@@ -89,9 +89,7 @@ def plot_diagram(ds, path: str, x: str | None = None, y: str = "pressure_over_pc
     legend = ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     _place_labels(fig, ax, ds, xv, yv, [legend] + ([inset] if inset is not None else []))
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, format=path.rsplit(".", 1)[-1])
-    plt.close(fig)
+    save_figure(fig, plt, path)
 
 
 def _zoom_target(ds, xv, yv, span_x, span_y) -> int | None:

@@ -120,8 +120,6 @@ def plot_pc(ds, path: str) -> None:
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=7, ncol=2)
     fig.suptitle(ds.attrs.get("title", "pshell sweep"), fontsize=10)
-    from pshell.io import atomic_path
+    from pshell.plots.figure import save_figure
 
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, format=path.rsplit(".", 1)[-1])
-    plt.close(fig)
+    save_figure(fig, plt, path)

@@ -148,7 +148,7 @@ def plot_phase(ds, path: str) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    from pshell.plots.collapse import _save
+    from pshell.plots.figure import save_figure
 
     lam = ds.lam.values.astype(float)
     rh = ds.slenderness.values.astype(float)
@@ -189,7 +189,7 @@ def plot_phase(ds, path: str) -> None:
     ax.set_title(f"{ds.attrs.get('title', 'pshell sweep')}: final phase\n{_subtitle(ds)}",
                  fontsize=10)
     fig.tight_layout()
-    _save(fig, plt, path)
+    save_figure(fig, plt, path)
 
 
 def load_shape(folder: str, point_file: str):
@@ -272,7 +272,7 @@ def plot_gallery(ds, path: str, folder: str) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.cm import ScalarMappable
 
-    from pshell.plots.collapse import _save
+    from pshell.plots.figure import save_figure
     from pshell.plots.shapes import CMAP, draw_shape, shape_faces, symmetric_norm, view_frame
 
     lam = ds.lam.values.astype(float)
@@ -326,4 +326,4 @@ def plot_gallery(ds, path: str, folder: str) -> None:
                  label="radial displacement / R")
     fig.suptitle(f"{ds.attrs.get('title', 'pshell sweep')}: final shapes\n{_subtitle(ds)}",
                  fontsize=10)
-    _save(fig, plt, path)
+    save_figure(fig, plt, path)

@@ -47,7 +47,7 @@ import numpy as np
 
 from pshell.errors import InputError
 from pshell.io import total_wall_time
-from pshell.sweeps.merge import axis_coords, mark_status, status_var, sweep_attrs
+from pshell.sweeps.dataset import axis_coords, mark_status, status_var, sweep_attrs
 from pshell.sweeps.points import POINTS, point_path
 from pshell.sweeps.spec import SweepSpec
 
