@@ -255,3 +255,23 @@ def test_continuation_study_table_is_the_file():
     assert head.startswith("control")
     shown = doc.split("```\n" + head + "\n", 1)[1].split("```", 1)[0]
     assert (head + "\n" + shown).strip() == out.stdout.strip()
+
+
+def test_clean_clone_timing_is_the_file():
+    import json
+
+    with open(os.path.join(ROOT, "benchmarks", "results", "clean_clone.json")) as fh:
+        d = json.load(fh)
+    test, demo = d["rows"]
+
+    def mmss(s):
+        return f"{int(s) // 60}:{int(s) % 60:02d}"  # as pytest prints it (truncated)
+
+    want = (f"`make test` took {mmss(test['wall_s'])} on the 2-core development machine "
+            f"(a clean clone of {d['meta']['date'][:10]} at commit {d['meta']['git_commit'][:7]}, "
+            f"the machine otherwise idle: {test['serial_passed']} serial tests passed and "
+            f"{test['serial_skipped']} skipped in {mmss(test['serial_s'])}, "
+            f"{test['mpi_passed']} under `mpiexec -n 2` in {mmss(test['mpi_s'])}")
+    text = _flat(_readme())
+    assert want in text
+    assert f"`make demo` took {mmss(demo['wall_s'])}" in text
