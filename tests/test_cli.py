@@ -1,6 +1,7 @@
 """The command line: results, ParaView shapes, and clean failures on bad input."""
 
 import os
+import signal
 import subprocess
 import sys
 
@@ -236,7 +237,12 @@ def test_a_closed_pipe_ends_the_command_quietly():
     """``pshell info X | head -1``: the reader goes away after one line; PETSc's signal
     handler used to turn the SIGPIPE into an error report and MPI_Abort."""
     merged = os.path.join(ROOT, "docs", "sweeps", "phase", "sweep.nc")
-    r = subprocess.run(f"'{sys.executable}' -m pshell info '{merged}' | head -1", shell=True,
-                       capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=300)
-    assert r.stdout.startswith("collapse sweep phase") and r.stdout.count("\n") == 1
-    assert "PETSC ERROR" not in r.stderr and "MPI_ABORT" not in r.stderr, r.stderr
+    # the reader is gone before the command starts writing (start-up takes ~1 s), so its
+    # first write meets a closed pipe every time, not only when it outruns the reader
+    proc = subprocess.Popen([sys.executable, "-m", "pshell", "info", merged],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV, cwd=ROOT)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    rc = proc.wait(timeout=300)
+    assert rc == -signal.SIGPIPE, (rc, err)
+    assert "PETSC ERROR" not in err and "MPI_ABORT" not in err, err

@@ -45,12 +45,18 @@ def _graph() -> dict[str, set[str]]:
     for mod, path in mods.items():
         with open(path, encoding="utf-8") as fh:
             tree = ast.parse(fh.read(), filename=path)
+        package = mod if path.endswith("__init__.py") else mod.rpartition(".")[0]
         deps = set()
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if isinstance(node, ast.ImportFrom):
+                if node.level:  # "from .x import y": relative to the module's package
+                    base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                    target = f"{base}.{node.module}" if node.module else base
+                else:
+                    target = node.module
                 for alias in node.names:  # "from pkg import module" names a module
-                    sub = f"{node.module}.{alias.name}"
-                    deps.add(sub if sub in mods else node.module)
+                    sub = f"{target}.{alias.name}"
+                    deps.add(sub if sub in mods else target)
             elif isinstance(node, ast.Import):
                 deps.update(alias.name for alias in node.names)
         graph[mod] = {d for d in deps if d in mods and d != mod}
@@ -86,6 +92,8 @@ def test_the_graph_sees_the_package():
     assert len(GRAPH) > 40
     assert "pshell.shell.model" in GRAPH["pshell.problems.collapse"]
     assert "pshell.sweeps.collapse" in GRAPH["pshell.sweeps.merge"]
+    # relative imports count too ("from .bordered import ..." in continuation)
+    assert any(d.startswith("continuation.") for d in GRAPH["continuation.arclength"])
 
 
 def test_the_cycle_check_finds_a_cycle():

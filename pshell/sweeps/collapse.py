@@ -238,7 +238,9 @@ def merge_collapse(spec: SweepSpec, out: str):
         "long_name": "removed volume (V0 - V) / V0 (common grid of the curves)",
         "units": "1"})
     attrs = sweep_attrs(spec, status)
-    attrs["dV_over_V0_grid_step"] = GRID_STEP
+    attrs["dV_over_V0_grid_step"] = GRID_STEP  # above dV_over_V0_grid_fine_top
+    attrs["dV_over_V0_grid_fine_step"] = FINE_STEP
+    attrs["dV_over_V0_grid_fine_top"] = FINE_TOP
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
