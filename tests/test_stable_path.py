@@ -16,6 +16,18 @@ def _left_well(k, y):
     return float(min(r.real for r in roots if abs(r.imag) < 1e-12))
 
 
+def _left_state(prob, k, y):
+    """The snap spring's state on its left well at load ``y`` (x, y, multiplier)."""
+    x = _left_well(k, y)
+    return prob.vec([x, y, -k * (y - x)])
+
+
+def _fold(k):
+    """The snap spring's fold (x*, y*): 3 x*^2 = 1 - k, y* = x* + (x*^3 - x*) / k."""
+    xs = -math.sqrt((1 - k) / 3)
+    return xs, xs + (xs**3 - xs) / k
+
+
 def _trace(problem, w0, mu0, target, **kw):
     opts = StablePathOptions(**kw)
     path = StablePath(problem, w0, mu0, target, opts)
@@ -36,10 +48,8 @@ def _trace(problem, w0, mu0, target, **kw):
 def test_snap_spring_jumps_at_the_fold_to_the_other_well(method):
     k = 0.5
     prob = snap_spring(k)
-    x0 = _left_well(k, -2.0)
-    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
-    xs = -math.sqrt((1 - k) / 3)
-    ys = xs + (xs**3 - xs) / k
+    w0 = _left_state(prob, k, -2.0)
+    xs, ys = _fold(k)
     path, points, jumps = _trace(prob, w0, -2.0, 2.0, dmu=0.05, dmu_min=1e-7, dmu_max=0.2,
                                  jump_method=method, restart_dmu=0.05)
     assert len(jumps) == 1
@@ -86,8 +96,7 @@ def test_no_jump_without_instability(predictor):
     resuming from the saved state gives the same points."""
     k = 0.5
     prob = snap_spring(k)
-    x0 = _left_well(k, -2.0)
-    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
+    w0 = _left_state(prob, k, -2.0)
     path, points, jumps = _trace(prob, w0, -2.0, 0.0, dmu=0.05, dmu_max=0.2,
                                  predictor=predictor)
     assert not jumps and abs(points[-1][0]) < 1e-12
@@ -125,10 +134,8 @@ def test_a_step_over_the_fold_is_caught_by_the_work_test(predictor, corrector, d
     at the fold; with it switched off the same runs step over it."""
     k = 0.5
     prob = snap_spring(k)
-    x0 = _left_well(k, -2.0)
-    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
-    xs = -math.sqrt((1 - k) / 3)
-    ys = xs + (xs**3 - xs) / k
+    w0 = _left_state(prob, k, -2.0)
+    _, ys = _fold(k)
     kw = dict(dmu=0.05, dmu_min=1e-7, dmu_max=dmu_max, restart_dmu=0.05,
               predictor=predictor, corrector=corrector)
     path, points, jumps = _trace(prob, w0, -2.0, 2.0, **kw)
@@ -184,8 +191,7 @@ def test_carried_factorisation_saves_factorisations_and_changes_no_state():
     full Newton, with fewer factorisations."""
     k = 0.5
     prob = snap_spring(k)
-    x0 = _left_well(k, -2.0)
-    w0 = prob.vec([x0, -2.0, -k * (-2.0 - x0)])
+    w0 = _left_state(prob, k, -2.0)
     kw = dict(dmu=0.05, dmu_min=1e-7, dmu_max=0.05, restart_dmu=0.05, grow=1.01)
     runs = [_trace(prob, w0, -2.0, 2.0, corrector="chord", carry_max_it=n, **kw)
             for n in (0, 16)]
@@ -220,11 +226,10 @@ def test_descent_from_a_state_off_the_constraint():
     Lagrangian, and ends on a stable equilibrium at the same parameter."""
     k = 0.5
     prob = snap_spring(k)
-    xs = -math.sqrt((1 - k) / 3)
-    ys = xs + (xs**3 - xs) / k
+    _, ys = _fold(k)
     mu = ys + 0.01                       # just past the fold: only the right well
     x0 = _left_well(k, ys - 0.01)
-    path = StablePath(prob, prob.vec([x0, ys - 0.01, -k * (ys - 0.01 - x0)]), ys - 0.01, 2.0)
+    path = StablePath(prob, _left_state(prob, k, ys - 0.01), ys - 0.01, 2.0)
     w = prob.vec([x0 + 0.05, ys - 0.01, 0.0])   # y off the constraint y = mu by 0.01
     path._descend(w, mu, "trust_region")
     x = prob.gather(w)
