@@ -21,7 +21,9 @@ or chord iterations with the carried factorisation and then Newton
 other outcome halves it (a quarter on a failure).  A jump is tied to the loss
 of stability, never to a corrector failure: only when the step cannot be
 shortened (``dmu_min``) is the stable state taken to have ended within
-``dmu_min`` of the last accepted one, and the system leaves it.
+``dmu_min`` of the last accepted one, and the system leaves it.  The
+Newton-Krylov try at the shortest step is *patient* (twice the iterations, no
+test for growing corrections; it ends when Newton cycles: ``NK_CYCLE_RATE``).
 
 Jump.  At the new ``mu`` the driver (1) finds the most negative curvature
 direction ``v`` of the constrained tangent at the start state by inverse
@@ -32,11 +34,13 @@ Marquardt / trust-region) Newton method on the Lagrangian
 ``L = E + sum_k lambda_k g_k`` restricted to the constraints:
 ``(J + c B) dw = -F``, ``c`` raised fourfold when a step would raise ``L`` or
 ``J + c B`` is not positive on the constraint space, lowered threefold after
-an accepted step and set to 0 once tiny, so that the last iterations are
+every accepted step and set to 0 once tiny, so that the last iterations are
 plain Newton.  After each factorisation up to ``DESCENT_REUSE`` more steps use
 it: with the chord corrector as the step itself, with the Newton-Krylov
 corrector as the preconditioner of GMRES for the shifted Newton step at the
-current state (``DESCENT_KRYLOV_REUSE`` steps).  A descent that comes to rest
+current state (``DESCENT_KRYLOV_REUSE`` steps, each with the lowered shift, which
+only the next factorisation checks for positivity; a step that raises ``L`` goes
+back to the shift of the factorisation).  A descent that comes to rest
 at an equilibrium whose tangent is not positive (a saddle, or a singular
 tangent: no shifted step leaves it, its gradient vanishes) is kicked along its
 most negative curvature direction as the jump was, up to ``DESCENT_ESCAPES``
@@ -149,6 +153,12 @@ DESCENT_ESCAPES = 3
 #: shift (in units of the mean diagonal) beyond which a descent gives up: its steps are
 #: then ~1e-8 of a gradient step, and only round-off decides on them
 DESCENT_MAX_SHIFT = 1e8
+#: a patient Newton-Krylov try ends from this iteration on once the larger of its last
+#: two corrections is above this fraction of the larger of the two before them.  At
+#: level 4, R/h = 110, after the first jump, patient tries that failed after all their
+#: iterations alternated between corrections of ~3e-3 and ~3e-2 from the fourth on
+NK_CYCLE_FROM = 8
+NK_CYCLE_RATE = 0.9
 
 
 @dataclass(frozen=True)
@@ -607,6 +617,7 @@ class StablePath:
         ksp = self._krylov()
         self._nk_refreshes = 0
         prev = first = None
+        hist: list[float] = []
         for it in range(1, max_it + 1):
             self.prob.residual(w, mu, self.F)
             if not math.isfinite(self.F.norm()):
@@ -634,6 +645,13 @@ class StablePath:
                 first = nrm
             elif it >= wander and nrm > first and nrm > prev:
                 return False, it, -1
+            hist.append(nrm)
+            if (patient and it >= NK_CYCLE_FROM
+                    and max(hist[-2:]) > NK_CYCLE_RATE * max(hist[-4:-2])):
+                # the larger of two corrections did not fall over two iterations:
+                # Newton cycles (between two points near a lost minimum) or stalls
+                log.debug("Newton-Krylov cycles: %s", ", ".join(f"{x:.2e}" for x in hist[-4:]))
+                return False, it, -1
             # past the first iterations Newton contracts fast: the error left after a
             # correction is about nrm rho / (1 - rho) (rho = nrm / prev < NK_FAST),
             # which saves the last iteration, whose correction would be ~1e-11
@@ -646,9 +664,11 @@ class StablePath:
             prev = nrm
         return False, max_it, -1
 
-    def _correct(self, w: PETSc.Vec, mu: float) -> tuple[bool, int, int, bool]:
+    def _correct(self, w: PETSc.Vec, mu: float,
+                 patient: bool = False) -> tuple[bool, int, int, bool]:
         """The corrector: Newton-Krylov, or carried chord iterations first and
-        Newton when they stall.  Returns (converged, iterations, index, carried)."""
+        Newton when they stall.  Returns (converged, iterations, index, carried).
+        ``patient``: the Newton-Krylov try before a jump (:meth:`_newton_krylov`)."""
         if self.opts.corrector == "newton_krylov":
             if self._carry is not None:
                 # as for the chord: the preconditioner of the first trial after an
@@ -656,7 +676,7 @@ class StablePath:
                 # run repeats the uninterrupted one
                 self._factor_state()
             self._carry = None
-            ok, its, index = self._newton_krylov(w, mu)
+            ok, its, index = self._newton_krylov(w, mu, patient=patient)
             return ok, its, index, True
         if self._carry_skip > 0:
             self._carry_skip -= 1
@@ -760,7 +780,16 @@ class StablePath:
                 w = self._predict(mu_new)
                 self._refresh(w)
                 w_pred = w.copy()
-                ok, its, index, carried = self._correct(w, mu_new)
+                # the try at the shortest step is the last before a jump.  A corrector
+                # failure there is no instability yet: along the nearly free modes of a
+                # thin shell Newton's corrections can grow for a while and still
+                # converge, so the Newton-Krylov try is patient (a few assemblies and
+                # solves instead of a descent that would come back: at level 5,
+                # R/h = 110 those cost 35 factorisations each).  It is patient from its
+                # first iteration: a normal try first would repeat those iterations
+                last = not (self.dmu > o.dmu_min * (1.0 + 1e-9)
+                            and abs(mu_new - self.mu) > o.dmu_min)
+                ok, its, index, carried = self._correct(w, mu_new, patient=last)
                 if ok:
                     # new contact candidates at the converged state: its residual and
                     # index were those of the old pattern, so it is corrected again
@@ -779,27 +808,11 @@ class StablePath:
                 self.stats.rejected_steps += 1
                 log.info("rejected mu = %.10g (converged %s, index %d, far %s, skipped jump "
                          "%s), dmu %.3g", mu_new, ok, index, far, skipped, self.dmu)
-                if self.dmu > o.dmu_min * (1.0 + 1e-9) and abs(mu_new - self.mu) > o.dmu_min:
+                if not last:
                     self.dmu = max(self.dmu * (0.5 if ok else 0.25), o.dmu_min)
                     w.destroy()
                     w_pred.destroy()
                     continue
-                if not ok and o.corrector == "newton_krylov":
-                    # a corrector failure at the shortest step is no instability yet: along
-                    # the nearly free modes of a thin shell Newton's corrections can grow
-                    # for a while and still converge; one patient try from the predictor
-                    # (a few assemblies and solves) instead of a descent that would come
-                    # back (at level 5, R/h = 110 those cost 35 factorisations each)
-                    w_pred.copy(w)
-                    ok, its, index = self._newton_krylov(w, mu_new, patient=True)
-                    far = self.distance(w, w_pred) > o.max_correction
-                    log.info("patient Newton-Krylov at mu = %.10g: converged %s, index %d",
-                             mu_new, ok, index)
-                    if ok and index == 0 and not far and not self._skips_jump(w, mu_new):
-                        w_pred.destroy()
-                        self._accept(w, mu_new, its, jumped=False, carried=True)
-                        yield self._point(its, f0, False)
-                        break
                 start = w if (ok and index > 0 and not far and not skipped) else w_pred
                 jump = self._jump(start, mu_new)
                 w.destroy()
@@ -964,7 +977,7 @@ class StablePath:
         self.prob.jacobian(w, mu, self._J)
         scale = self._shift_scale(w, mu)
         facts = self._feasible(w, mu, scale)
-        c = scale * 1e-2
+        c = c_fact = scale * 1e-2
         c_min = scale * 1e-9
         L = self.lagrangian(w, mu)
         r_old = self.F.norm()
@@ -987,6 +1000,7 @@ class StablePath:
                 facts += 1
                 self.stats.descent_iterations += 1
                 index = self._factor(w, mu, c)
+                c_fact = c
                 if index > 0 and at_rest:
                     # an equilibrium that is no minimum (a saddle, or a singular
                     # tangent): its gradient vanishes, so no shifted step leaves it;
@@ -1049,18 +1063,22 @@ class StablePath:
             if not accept or step <= o.newton_stol:
                 if reuse:   # the old factorisation no longer serves: a new one here
                     reuse = 0
+                    if not accept:
+                        # with the shift it was made for: the smaller shifts of the
+                        # steps since were never checked for positivity
+                        c = max(c, c_fact)
                     continue
                 c = max(4.0 * c, scale * 1e-6)
                 continue
             trial.copy(w)
             L, at_rest = L_new, False
-            if reuse == 0:
-                if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
-                    c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
-                else:
-                    c /= 3.0
-                if c < c_min:
-                    c = 0.0
+            if pt and reuse == 0:
+                # switched evolution relaxation: dt = 1/c grows as the residual falls
+                c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
+            elif not pt:
+                c /= 3.0
+            if c < c_min:
+                c = 0.0
             r_old = r_new
             reuse = 0 if reuse >= max_reuse else reuse + 1
         trial.destroy()
@@ -1095,7 +1113,8 @@ class StablePath:
         shift times the violation, so every step raises ``L`` and a larger shift
         makes it worse.  Steps with the large shift ``c = scale`` (a short move of
         the displacements, which satisfies the linearised constraints) are taken
-        without test until the constraint residual is second-order small."""
+        without test until the constraint residual is second-order small; all with
+        one factorisation, at the start (the steps barely change the tangent)."""
         g = w.duplicate()
         facts = 0
         try:
@@ -1105,9 +1124,12 @@ class StablePath:
                 g.pointwiseMult(g, self.mult_mask)
                 if g.norm() <= 1e-12 * max(self.F.norm(), 1e-300):
                     break
-                self._factor(w, mu, scale)
-                facts += 1
-                self.stats.descent_iterations += 1
+                if facts == 0:
+                    # later steps are chord steps with this factorisation: with the
+                    # large shift they move the state too little to change the tangent
+                    self._factor(w, mu, scale)
+                    facts += 1
+                    self.stats.descent_iterations += 1
                 self._fact.solve(self.F, self.dw)
                 w.axpy(-1.0, self.dw)
         finally:

@@ -273,3 +273,22 @@ def saddle_valley() -> EnergyProblem:
 
     return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, 0.0, -1.0]), 4,
                          n_constraints=1, weights=[1, 1, 1, 0], b_diag=[1, 1, 1, 0])
+
+
+def newton_cycle() -> EnergyProblem:
+    """A one-well energy on which Newton cycles: unknowns ``(x, y, lam)`` with
+    ``y = mu`` prescribed and ``E = x^4/4 - x^2 + 2 x + y^2/2``.  The minimum is the
+    real root of ``x^3 - 2 x + 2`` (x = -1.7693); Newton from ``x = 0`` goes to
+    ``x = 1`` and back to 0 for ever (corrections of length 1)."""
+
+    def energy(x):
+        return x[0] ** 4 / 4 - x[0] ** 2 + 2 * x[0] + x[1] ** 2 / 2
+
+    def f(x, mu):
+        return np.array([x[0] ** 3 - 2 * x[0] + 2, x[1] + x[2], x[1] - mu])
+
+    def jac(x, mu):
+        return np.array([[3 * x[0] ** 2 - 2, 0.0, 0.0], [0.0, 1.0, 1.0], [0.0, 1.0, 0.0]])
+
+    return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, -1.0]), 3,
+                         n_constraints=1, weights=[1, 1, 0], b_diag=[1, 1, 0])

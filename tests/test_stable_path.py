@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from algebraic import saddle_valley, snap_spring, subcritical
+from algebraic import newton_cycle, saddle_valley, snap_spring, subcritical
 
 import continuation.stable_path as stable_path
 from continuation.options import OptionsError
@@ -276,3 +276,25 @@ def test_a_descent_that_reaches_a_saddle_leaves_it(method, monkeypatch):
         path._descend(w, mu, method)
     x = prob.gather(w)
     assert abs(x[0] - 2.0) < 1e-6 and x[1] == 0.0      # at rest on the saddle
+
+
+@pytest.mark.mpi
+def test_a_patient_newton_that_cycles_gives_up_early(monkeypatch):
+    """The patient try before a jump ends once Newton cycles (here between x = 0 and
+    x = 1, corrections of length 1), not after all its iterations; a Newton that
+    converges is not cut short."""
+    prob = newton_cycle()
+    opts = StablePathOptions()
+    path = StablePath(prob, prob.vec([-1.7693, 0.0, 0.0]), 0.0, 1.0, opts)
+
+    def patient(x0):
+        w = prob.vec([x0, 0.0, 0.0])
+        return path._newton_krylov(w, 0.0, patient=True), prob.gather(w)
+
+    (ok, its, _), _ = patient(0.0)
+    assert not ok and its == stable_path.NK_CYCLE_FROM
+    (ok, its, index), x = patient(-1.5)
+    assert ok and index == 0 and abs(x[0] ** 3 - 2 * x[0] + 2) < 1e-12
+    monkeypatch.setattr(stable_path, "NK_CYCLE_RATE", math.inf)
+    (ok, its, _), _ = patient(0.0)
+    assert not ok and its == 2 * opts.newton_max_it
