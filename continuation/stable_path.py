@@ -34,13 +34,11 @@ Marquardt / trust-region) Newton method on the Lagrangian
 ``L = E + sum_k lambda_k g_k`` restricted to the constraints:
 ``(J + c B) dw = -F``, ``c`` raised fourfold when a step would raise ``L`` or
 ``J + c B`` is not positive on the constraint space, lowered threefold after
-every accepted step and set to 0 once tiny, so that the last iterations are
+an accepted step and set to 0 once tiny, so that the last iterations are
 plain Newton.  After each factorisation up to ``DESCENT_REUSE`` more steps use
 it: with the chord corrector as the step itself, with the Newton-Krylov
 corrector as the preconditioner of GMRES for the shifted Newton step at the
-current state (``DESCENT_KRYLOV_REUSE`` steps, each with the lowered shift, which
-only the next factorisation checks for positivity; a step that raises ``L`` goes
-back to the shift of the factorisation).  A descent that comes to rest
+current state (``DESCENT_KRYLOV_REUSE`` steps).  A descent that comes to rest
 at an equilibrium whose tangent is not positive (a saddle, or a singular
 tangent: no shifted step leaves it, its gradient vanishes) is kicked along its
 most negative curvature direction as the jump was, up to ``DESCENT_ESCAPES``
@@ -977,7 +975,7 @@ class StablePath:
         self.prob.jacobian(w, mu, self._J)
         scale = self._shift_scale(w, mu)
         facts = self._feasible(w, mu, scale)
-        c = c_fact = scale * 1e-2
+        c = scale * 1e-2
         c_min = scale * 1e-9
         L = self.lagrangian(w, mu)
         r_old = self.F.norm()
@@ -1000,7 +998,6 @@ class StablePath:
                 facts += 1
                 self.stats.descent_iterations += 1
                 index = self._factor(w, mu, c)
-                c_fact = c
                 if index > 0 and at_rest:
                     # an equilibrium that is no minimum (a saddle, or a singular
                     # tangent): its gradient vanishes, so no shifted step leaves it;
@@ -1063,22 +1060,22 @@ class StablePath:
             if not accept or step <= o.newton_stol:
                 if reuse:   # the old factorisation no longer serves: a new one here
                     reuse = 0
-                    if not accept:
-                        # with the shift it was made for: the smaller shifts of the
-                        # steps since were never checked for positivity
-                        c = max(c, c_fact)
                     continue
                 c = max(4.0 * c, scale * 1e-6)
                 continue
             trial.copy(w)
             L, at_rest = L_new, False
-            if pt and reuse == 0:
-                # switched evolution relaxation: dt = 1/c grows as the residual falls
-                c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
-            elif not pt:
-                c /= 3.0
-            if c < c_min:
-                c = 0.0
+            if reuse == 0:
+                if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
+                    c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
+                else:
+                    # only after a factorised step: lowering it after the GMRES steps
+                    # too halved their iterations in the small snaps of a level-4 run
+                    # (R/h = 110) but cost the first jump 28 more factorisations at
+                    # level 5 (benchmarks/results/collapse_l5_ab_*.json)
+                    c /= 3.0
+                if c < c_min:
+                    c = 0.0
             r_old = r_new
             reuse = 0 if reuse >= max_reuse else reuse + 1
         trial.destroy()
