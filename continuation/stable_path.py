@@ -606,7 +606,8 @@ class StablePath:
         the iterate and the correction solved with it.  The index is that of a
         factorisation at the converged state (carried to the next step).
         ``patient``: twice ``newton_max_it`` iterations and no test for growing
-        corrections (the last try before a jump)."""
+        corrections, but an end once Newton cycles (``NK_CYCLE_RATE``; the last try
+        before a jump)."""
         o = self.opts
         max_it = 2 * o.newton_max_it if patient else o.newton_max_it
         wander = max_it + 1 if patient else NK_WANDER
