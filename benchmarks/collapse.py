@@ -12,9 +12,13 @@ Usage::
 
     mpiexec -n 2 python benchmarks/collapse.py [--levels 5 6] [--slenderness 110]
         [--target 0.9] [--corrector newton_krylov chord] [--predictor secant tangent]
+        [--set collapse.step_min=1e-3 ...] [--resume]
 
 Each corrector (``collapse.corrector``) and predictor (``collapse.predictor``) runs in
-turn at every level; a row is kept per (level, R/h, target, corrector, predictor, ranks).
+turn at every level; a row is kept per (level, R/h, target, corrector, predictor, ranks,
+overrides).  ``--set`` adds config overrides (recorded in the row and in the names of the
+run's files); ``--resume`` goes on from the run's checkpoint (a collapse to 0.9 at level 5
+takes hours: it can span sessions, and its wall time is the total over them).
 """
 
 from __future__ import annotations
@@ -49,6 +53,10 @@ def main() -> None:
                     choices=["newton_krylov", "chord"])
     ap.add_argument("--predictor", nargs="+", default=["tangent"],
                     choices=["secant", "tangent"])
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="SECTION.KEY=VALUE", help="config override (repeatable)")
+    ap.add_argument("--resume", action="store_true",
+                    help="go on from the run's checkpoint")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "collapse.json"))
     args = ap.parse_args()
     mpi = MPI.COMM_WORLD
@@ -56,10 +64,12 @@ def main() -> None:
     def key(r):
         # rows written before an option existed ran with what was then the only choice
         return (r["level"], r["slenderness"], r["target"], r.get("corrector", "chord"),
-                r.get("predictor", "secant"), r["ranks"])
+                r.get("predictor", "secant"), r["ranks"], tuple(r.get("set", ())))
 
     runs = [(lv, c, p) for lv in args.levels for c in args.corrector for p in args.predictor]
-    done = {(lv, args.slenderness, args.target, c, p, mpi.size) for lv, c, p in runs}
+    done = {(lv, args.slenderness, args.target, c, p, mpi.size, tuple(args.overrides))
+            for lv, c, p in runs}
+    tag = "".join("_" + o.replace("collapse.", "").replace("=", "") for o in args.overrides)
     rows = [r for r in read_rows(args.out) if key(r) not in done]
     head = (f"{'corrector':>13} {'predictor':>9} {'level':>5} {'dofs':>7} {'ranks':>5} {'R/h':>5} "
             f"{'target':>6} {'wall s':>8} {'steps':>5} {'jumps':>5} {'Newton':>6} "
@@ -71,12 +81,13 @@ def main() -> None:
         cfg = load_config(os.path.join(ROOT, "examples", "collapse.toml"), [
             f"mesh.level={level}", f"shell.slenderness={args.slenderness}",
             f"collapse.target={args.target}", f"collapse.save_at=[{args.target}]",
-            f'collapse.corrector="{corrector}"', f'collapse.predictor="{predictor}"'])
+            f'collapse.corrector="{corrector}"', f'collapse.predictor="{predictor}"',
+            *args.overrides])
         # the run's checkpoint (per-step records) goes beside it, one name per target, so
         # that a run to another target does not overwrite a kept one
         out = os.path.join(HERE, "results",
-                           f"collapse_level{level}_{corrector}_{predictor}_to{args.target:g}.nc")
-        ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, out)
+                           f"collapse_level{level}_{corrector}_{predictor}_to{args.target:g}{tag}.nc")
+        ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, out, resume=args.resume)
         t_fact = one_factorization(level, args.slenderness)
         if mpi.rank == 0:
             a = ds.attrs
@@ -92,7 +103,7 @@ def main() -> None:
                    "reached_dV_over_V0": float(ds.dV_over_V0[-1]),
                    "krylov": int(a.get("stats_krylov_iterations", 0)),
                    "first_jump_p_over_pci": float(a["p_c_over_pci"]),
-                   "commit": provenance()["git_commit"]}
+                   "set": list(args.overrides), "commit": provenance()["git_commit"]}
             rows.append(row)
             print(f"{corrector:>13} {predictor:>9} {level:5d} {row['dofs']:7d} {mpi.size:5d} "
                   f"{args.slenderness:5.0f} {args.target:6.2f} {row['wall_s']:8.1f} "
