@@ -33,9 +33,13 @@ iteration with ``J + c B`` (``c >= 0`` just large enough for index 0;
 Marquardt / trust-region) Newton method on the Lagrangian
 ``L = E + sum_k lambda_k g_k`` restricted to the constraints:
 ``(J + c B) dw = -F``, ``c`` raised fourfold when a step would raise ``L`` or
-``J + c B`` is not positive on the constraint space, lowered threefold after
-an accepted step and set to 0 once tiny, so that the last iterations are
-plain Newton.  After each factorisation up to ``DESCENT_REUSE`` more steps use
+``J + c B`` is not positive on the constraint space, lowered after an accepted
+step — tenfold after a factorised step whose gain ratio (actual over predicted
+decrease of ``L``) is at least ``DESCENT_GOOD_GAIN``, threefold after any other
+factorised step and after a GMRES step of good gain, but never below the shift
+the last indefinite ``J + c B`` called for (a floor that falls threefold per
+factorisation) — and set to 0 once tiny, so that the last iterations are plain
+Newton.  After each factorisation up to ``DESCENT_REUSE`` more steps use
 it: with the chord corrector as the step itself, with the Newton-Krylov
 corrector as the preconditioner of GMRES for the shifted Newton step at the
 current state (``DESCENT_KRYLOV_REUSE`` steps).  A descent that comes to rest
@@ -139,6 +143,18 @@ DESCENT_NK_RTOL = 1e-2
 DESCENT_NK_MAX_IT = 15
 #: step fractions tried along a shifted-Newton direction that raised the Lagrangian
 BACKTRACK = (0.5, 0.25)
+#: gain ratio (actual over predicted decrease of the Lagrangian) from which the quadratic
+#: model of a descent step is taken to be good: the shift is then lowered after the step
+#: by ``DESCENT_GOOD_LOWER`` when it was factorised and by 3 after a GMRES step (a poorer
+#: step lowers it by 3 after a factorised step only).  In a ridge snap at level 4,
+#: R/h = 110, every step had a gain near 1 while the shift, lowered only after each
+#: factorisation, crept down by 3 per 17 steps: 90 steps, each an assembly.  No lowering
+#: goes below the shift that the last indefinite ``J + c B`` called for (a floor that
+#: falls by 3 per factorised step): without it the tenfold lowering went below the
+#: negative curvature left near the saddle, and each such step cost 2-3 factorisations
+#: (the first jump of a level-4 run: 52 factorisations instead of 33)
+DESCENT_GOOD_GAIN = 0.75
+DESCENT_GOOD_LOWER = 10.0
 #: relative change of the Lagrangian below which it cannot judge a descent step (its
 #: round-off: near a minimum of a thin shell L = 6.7e-7 E R^3 changed by 5e-19 on a step
 #: of 5e-9 h, which a level-5 descent rejected and retried with ever larger shifts, over
@@ -986,6 +1002,7 @@ class StablePath:
         krylov = o.corrector == "newton_krylov"
         max_reuse = DESCENT_KRYLOV_REUSE if krylov else DESCENT_REUSE
         escapes = 0
+        c_floor = 0.0   # the shift last needed for a positive J + c B, decaying
         while True:
             if self._refresh_changed(w):
                 L = self.lagrangian(w, mu)
@@ -1014,10 +1031,11 @@ class StablePath:
                              DESCENT_ESCAPES)
                     self.prob.residual(w, mu, self.F)
                     L, r_old = self.lagrangian(w, mu), self.F.norm()
-                    c, at_rest = scale * 1e-2, False
+                    c, at_rest, c_floor = scale * 1e-2, False, 0.0
                     continue
                 if index > 0:
                     c = max(4.0 * c, scale * 1e-6)
+                    c_floor = c
                     continue
             if reuse and krylov:
                 if not self._shifted_krylov(w, mu, c):
@@ -1025,6 +1043,7 @@ class StablePath:
                     continue
             else:
                 self._fact.solve(self.F, self.dw)
+            pred = self._predicted_decrease(c)
             w.copy(trial)
             trial.axpy(-1.0, self.dw)
             step = self.norm(self.dw)
@@ -1065,23 +1084,38 @@ class StablePath:
                 c = max(4.0 * c, scale * 1e-6)
                 continue
             trial.copy(w)
+            good = pred > 0.0 and L - L_new >= DESCENT_GOOD_GAIN * pred
             L, at_rest = L_new, False
-            if reuse == 0:
-                if pt:  # switched evolution relaxation: dt = 1/c grows as the residual falls
+            if pt:
+                if reuse == 0:  # switched evolution relaxation: dt = 1/c grows as r falls
                     c = min(c * max(r_new / max(r_old, 1e-300), 0.1), 1e3 * scale)
-                else:
-                    # only after a factorised step: lowering it after the GMRES steps
-                    # too halved their iterations in the small snaps of a level-4 run
-                    # (R/h = 110) but cost the first jump 28 more factorisations at
-                    # level 5 (benchmarks/results/collapse_l5_ab_*.json)
-                    c /= 3.0
-                if c < c_min:
-                    c = 0.0
+            elif reuse == 0:
+                c_floor /= 3.0
+                c = max(c / (DESCENT_GOOD_LOWER if good else 3.0), c_floor)
+            elif good:
+                # after a GMRES step only when the model was good: lowering the shift
+                # after every GMRES step halved their iterations in the small snaps of a
+                # level-4 run (R/h = 110) but cost the first jump 28 more factorisations
+                # at level 5 (benchmarks/results/collapse_l5_ab_*.json)
+                c = max(c / 3.0, c_floor)
+            if c < c_min:
+                c = 0.0
             r_old = r_new
             reuse = 0 if reuse >= max_reuse else reuse + 1
         trial.destroy()
         raise PathError(f"the descent at mu = {mu:.10g} did not reach a stable state in "
                         f"{o.descent_max_it} factorisations")
+
+    def _predicted_decrease(self, c: float) -> float:
+        """Decrease of the quadratic model of the Lagrangian over the step ``-dw``,
+        ``F.dw - dw.J dw / 2 = (F.dw + c dw.B dw) / 2`` for ``(J + c B) dw = F``
+        (``self.F`` = F(w), ``self.dw`` the step; exact for a factorised step, to the
+        GMRES tolerance otherwise)."""
+        bdw = self.dw.copy()
+        bdw.pointwiseMult(bdw, self.bdiag)
+        val = 0.5 * (self.F.dot(self.dw) + c * bdw.dot(self.dw))
+        bdw.destroy()
+        return float(val)
 
     def _shifted_krylov(self, w: PETSc.Vec, mu: float, c: float) -> bool:
         """The shifted Newton step ``(J(w) + c B) dw = F`` into ``self.dw`` by GMRES

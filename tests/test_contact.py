@@ -226,3 +226,32 @@ def test_sheet_pressure_of_the_point_sum_matches_the_continuum(gap_frac):
     assert np.abs(fine).max() < 0.035, fine
     assert abs(coarse.mean()) < 0.03, coarse
     assert np.abs(coarse).max() < 0.55, coarse
+
+
+@pytest.mark.mpi
+def test_skipped_searches_change_the_pairs_as_a_search_would(comm):
+    """Along a walk of small moves and a few large ones, ``update`` rebuilds exactly
+    when a pair within ``(1 + margin/2) delta`` is missing from the candidates (the rule
+    of a search at every call), and it skips the search after the small moves."""
+    model = make_model(comm, level=2, slenderness=50.0)
+    prob = CollapseProblem(model, ContactOptions())
+    c = prob.contact
+    w = _state(prob, 0.03)
+    r1 = (1.0 + 0.5 * c.options.margin) * c.delta
+    mpi = comm.tompi4py()
+    changes, calls = 0, 0
+    # (_direction: ~1.7e-3 per sample and unit scale; delta = 0.23, the slack <= 0.029)
+    for k, scale in enumerate([0.0] + [1.0] * 4 + [30.0] + [1.0] * 3 + [60.0, 1.0]):
+        w.axpy(scale, _direction(prob, 100 + k))
+        u = prob.asm.local_displacement(w)
+        x = c.positions(u)
+        close = c._search(x, r1)
+        close = close[(close[:, 0] >= c.offset) & (close[:, 0] < c.offset + c.n_mine)]
+        keys = c.pairs[:, 0] * c.w.size + c.pairs[:, 1]
+        expect = mpi.allreduce(not np.isin(close[:, 0] * c.w.size + close[:, 1], keys).all(),
+                               op=__import__("mpi4py").MPI.LOR)
+        changed = c.update(u)
+        assert changed == expect, (k, scale)
+        changes += changed
+        calls += 1
+    assert changes >= 2 and c.searches < calls - 3

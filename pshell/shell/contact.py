@@ -34,8 +34,15 @@ KD-tree (scipy ``cKDTree``, O(n log n); 245,760 samples at level 6).  It
 keeps *candidate* pairs within ``(1 + margin) delta``; the tangent's nonzero
 pattern admits the couplings of all candidates and is rebuilt only when a
 pair comes within ``(1 + margin/2) delta`` that is not a candidate
-(:meth:`SelfContact.update`).  Each rank evaluates the candidate pairs whose
-first sample it owns; sums over ranks differ from serial ones by round-off.
+(:meth:`SelfContact.update`).  That check is skipped while no sample has moved
+by more than half the slack that its last search left (Verlet lists): a pair
+that was no candidate and farther apart than ``d`` then cannot have come within
+``r1 = (1 + margin/2) delta`` before a sample moved by ``(d - r1) / 2``, so the
+skip gives what the search would.  Within a Newton solve or a descent the
+samples move by a small fraction of ``delta``, and the search (a tenth of a
+ridge snap's time at level 4) is made once.  Each rank evaluates the candidate
+pairs whose first sample it owns; sums over ranks differ from serial ones by
+round-off.
 """
 
 from __future__ import annotations
@@ -121,6 +128,9 @@ class SelfContact:
         self._Xlocal = loc.points
         self.pairs = np.zeros((0, 2), dtype=np.int64)   # candidates, first sample mine
         self.version = 0
+        self._x_ref: np.ndarray | None = None   # positions at the last search
+        self._slack = 0.0       # a sample may move by less than this without a search
+        self.searches = 0       # searches made (the checks that were not skipped)
 
     # ------------------------------------------------------------ positions
     def positions(self, u_local: np.ndarray) -> np.ndarray:
@@ -139,22 +149,36 @@ class SelfContact:
         return pairs[order]
 
     def update(self, u_local: np.ndarray) -> bool:
-        """Refresh the candidate pairs if a pair within ``(1 + margin/2) delta``
+        """Refresh the candidate pairs if a pair within ``r1 = (1 + margin/2) delta``
         is missing from them; returns True (on every rank) when they changed,
-        i.e. when the matrix pattern must be rebuilt."""
+        i.e. when the matrix pattern must be rebuilt.
+
+        The search covers ``r2 = (1 + margin) delta``: the non-candidate pairs it
+        finds, all farther than ``r1``, give the slack ``(d_min - r1) / 2`` (at
+        most ``(r2 - r1) / 2``) by which every sample may move before the next
+        search (the positions are the same on every rank, so is the skip)."""
         x = self.positions(u_local)
-        close = self._search(x, (1.0 + 0.5 * self.options.margin) * self.delta)
-        mine = close[(close[:, 0] >= self.offset) & (close[:, 0] < self.offset + self.n_mine)]
-        missing = False
-        if mine.size:
-            key_c = self.pairs[:, 0] * self.w.size + self.pairs[:, 1]
-            key_n = mine[:, 0] * self.w.size + mine[:, 1]
-            missing = not np.isin(key_n, key_c).all()
-        if not self.mpi.allreduce(missing, op=_lor()):
+        if (self._x_ref is not None
+                and np.einsum("ij,ij->i", x - self._x_ref, x - self._x_ref).max()
+                < self._slack**2):
             return False
-        allp = self._search(x, (1.0 + self.options.margin) * self.delta)
-        sel = (allp[:, 0] >= self.offset) & (allp[:, 0] < self.offset + self.n_mine)
-        self.pairs = allp[sel]
+        self.searches += 1
+        r1 = (1.0 + 0.5 * self.options.margin) * self.delta
+        r2 = (1.0 + self.options.margin) * self.delta
+        near = self._search(x, r2)
+        mine = near[(near[:, 0] >= self.offset) & (near[:, 0] < self.offset + self.n_mine)]
+        dist = np.linalg.norm(x[mine[:, 0]] - x[mine[:, 1]], axis=1)
+        key_c = self.pairs[:, 0] * self.w.size + self.pairs[:, 1]
+        other = ~np.isin(mine[:, 0] * self.w.size + mine[:, 1], key_c)
+        missing = bool((dist[other] <= r1).any())
+        self._x_ref = x
+        if not self.mpi.allreduce(missing, op=_lor()):
+            d_min = self.mpi.allreduce(float(dist[other].min()) if other.any() else r2,
+                                       op=_min())
+            self._slack = 0.5 * (min(d_min, r2) - r1)
+            return False
+        self.pairs = mine
+        self._slack = 0.5 * (r2 - r1)
         self.version += 1
         return True
 
@@ -163,6 +187,7 @@ class SelfContact:
         pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         sel = (pairs[:, 0] >= self.offset) & (pairs[:, 0] < self.offset + self.n_mine)
         self.pairs = pairs[sel]
+        self._x_ref = None
         self.version += 1
 
     def all_pairs(self) -> np.ndarray:
@@ -270,6 +295,12 @@ def _lor():
     from mpi4py import MPI
 
     return MPI.LOR
+
+
+def _min():
+    from mpi4py import MPI
+
+    return MPI.MIN
 
 
 def brute_force_min_gap(X: np.ndarray, x: np.ndarray, exclusion: float,
