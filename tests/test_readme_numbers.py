@@ -142,7 +142,8 @@ def test_collapse_benchmark_is_the_file():
     rows = []
     for name in ("collapse.json", "collapse_patient.json", "collapse_descent.json",
                  "collapse_predictor.json", "collapse_l5_ab_2300621.json",
-                 "collapse_l5_ab_889e1c2.json", "collapse_l5_ab_7f759ae.json"):
+                 "collapse_l5_ab_889e1c2.json", "collapse_l5_ab_7f759ae.json",
+                 "collapse_l5_ab_069dc13.json"):
         with open(os.path.join(ROOT, "benchmarks", "results", name)) as fh:
             rows += json.load(fh)["rows"]
     text = _flat(_readme())
