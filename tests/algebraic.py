@@ -292,3 +292,24 @@ def newton_cycle() -> EnergyProblem:
 
     return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, -1.0]), 3,
                          n_constraints=1, weights=[1, 1, 0], b_diag=[1, 1, 0])
+
+
+def soft_valley(eps=1e-4) -> EnergyProblem:
+    """A quadratic well with one soft direction: unknowns ``(x, z, y, lam)`` with
+    ``y = mu`` prescribed and ``E = (x - 2)^2/2 + eps z^2/2 + y^2/2``; the minimum is
+    ``x = 2, z = 0``.  A shifted Newton step ``(J + c B) dw = -F`` shrinks ``z`` only by
+    ``c / (eps + c)``: a descent whose shift stays well above ``eps`` crawls (the soft
+    modes of a thin shell after a small snap)."""
+
+    def energy(x):
+        return (x[0] - 2) ** 2 / 2 + eps * x[1] ** 2 / 2 + x[2] ** 2 / 2
+
+    def f(x, mu):
+        return np.array([x[0] - 2, eps * x[1], x[2] + x[3], x[2] - mu])
+
+    def jac(x, mu):
+        return np.array([[1.0, 0.0, 0.0, 0.0], [0.0, eps, 0.0, 0.0],
+                         [0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 1.0, 0.0]])
+
+    return EnergyProblem(energy, f, jac, lambda x, mu: np.array([0.0, 0.0, 0.0, -1.0]), 4,
+                         n_constraints=1, weights=[1, 1, 1, 0], b_diag=[1, 1, 1, 0])

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from algebraic import newton_cycle, saddle_valley, snap_spring, subcritical
+from algebraic import newton_cycle, saddle_valley, snap_spring, soft_valley, subcritical
 
 import continuation.stable_path as stable_path
 from continuation.options import OptionsError
@@ -298,3 +298,35 @@ def test_a_patient_newton_that_cycles_gives_up_early(monkeypatch):
     monkeypatch.setattr(stable_path, "NK_CYCLE_RATE", math.inf)
     (ok, its, _), _ = patient(0.0)
     assert not ok and its == 2 * opts.newton_max_it
+
+
+@pytest.mark.mpi
+def test_a_descent_along_a_soft_valley_lowers_its_shift_by_the_gain(monkeypatch):
+    """On a quadratic every step's gain ratio is 1, so the shift falls tenfold after a
+    factorised step and threefold after a GMRES step, and the descent reaches the
+    minimum of the soft valley in a few steps; lowered threefold per factorisation
+    only (no step counted as good), it crawls along the soft direction."""
+    prob = soft_valley(1e-4)
+    mu = 0.5
+    path = StablePath(prob, prob.vec([2.0, 0.0, mu, -mu]), mu, 1.0)
+    steps = []
+    count = stable_path.StablePath._predicted_decrease
+
+    def counted(self, c):
+        steps.append(c)
+        return count(self, c)
+
+    monkeypatch.setattr(stable_path.StablePath, "_predicted_decrease", counted)
+
+    def descend():
+        steps.clear()
+        w = prob.vec([2.0, 1.0, mu, -mu])
+        path._descend(w, mu, "trust_region")
+        x = prob.gather(w)
+        assert abs(x[0] - 2.0) < 1e-9 and abs(x[1]) < 1e-6 and abs(x[2] - mu) < 1e-12
+        return len(steps)
+
+    fast = descend()
+    monkeypatch.setattr(stable_path, "DESCENT_GOOD_GAIN", math.inf)
+    slow = descend()
+    assert fast <= 15 and slow >= 4 * fast, (fast, slow)   # 13 and 70 when written
