@@ -1043,7 +1043,7 @@ class StablePath:
                     continue
             else:
                 self._fact.solve(self.F, self.dw)
-            pred = self._predicted_decrease(c)
+            pred = 0.0 if pt else self._predicted_decrease(c)   # judged by L only
             w.copy(trial)
             trial.axpy(-1.0, self.dw)
             step = self.norm(self.dw)

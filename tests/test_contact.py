@@ -233,6 +233,8 @@ def test_skipped_searches_change_the_pairs_as_a_search_would(comm):
     """Along a walk of small moves and a few large ones, ``update`` rebuilds exactly
     when a pair within ``(1 + margin/2) delta`` is missing from the candidates (the rule
     of a search at every call), and it skips the search after the small moves."""
+    from mpi4py import MPI
+
     model = make_model(comm, level=2, slenderness=50.0)
     prob = CollapseProblem(model, ContactOptions())
     c = prob.contact
@@ -249,7 +251,7 @@ def test_skipped_searches_change_the_pairs_as_a_search_would(comm):
         close = close[(close[:, 0] >= c.offset) & (close[:, 0] < c.offset + c.n_mine)]
         keys = c.pairs[:, 0] * c.w.size + c.pairs[:, 1]
         expect = mpi.allreduce(not np.isin(close[:, 0] * c.w.size + close[:, 1], keys).all(),
-                               op=__import__("mpi4py").MPI.LOR)
+                               op=MPI.LOR)
         changed = c.update(u)
         assert changed == expect, (k, scale)
         changes += changed
