@@ -407,24 +407,48 @@ class StablePath:
         self._version = None
         self._tangent: PETSc.Vec | None = None     # dw/dmu at the accepted state
         self._work_ref: tuple[float, float] | None = None   # (L, dL/dmu) there
+        #: called between the factorisations of a descent (no arguments): a job writes
+        #: a checkpoint there when one is due (:meth:`state` then holds the descent)
+        self.descent_hook = None
+        self._descent: dict | None = None   # the jump in progress (see :meth:`state`)
+        self._resume: dict | None = None    # a jump to go on with (see :meth:`restore`)
+        self._step_f0 = 0
         self._refresh(self.w)
 
     # ------------------------------------------------------------ state
     def state(self) -> dict:
-        """The driver's state for a checkpoint (Vecs are the driver's own)."""
-        return {"mu": self.mu, "dmu": self.dmu, "step": self.step, "w": self.w,
-                "w_prev": self.w_prev, "mu_prev": self.mu_prev,
-                "stats": dict(vars(self.stats)),
-                "carry": {"skip": self._carry_skip, "stalls": self._carry_stalls}}
+        """The driver's state for a checkpoint (Vecs are the driver's own).
+
+        ``"descent"`` is None between steps; inside a jump (when
+        :attr:`descent_hook` is called) it holds the jump's descent just before a
+        factorisation: ``"w"`` and ``"kicked"`` (the state and the kicked start,
+        Vecs), the jump's ``mu``, ``index_before``, ``phase`` (0: the chosen
+        method, 1: the other one after it failed), ``f0`` and the descent's
+        scalars (``"loop"``)."""
+        st = {"mu": self.mu, "dmu": self.dmu, "step": self.step, "w": self.w,
+              "w_prev": self.w_prev, "mu_prev": self.mu_prev,
+              "stats": dict(vars(self.stats)),
+              "carry": {"skip": self._carry_skip, "stalls": self._carry_stalls},
+              "descent": None}
+        if self._descent is not None and "loop" in self._descent:
+            st["descent"] = dict(self._descent)
+        return st
 
     def restore(self, mu: float, dmu: float, step: int, w: PETSc.Vec,
                 w_prev: PETSc.Vec | None, mu_prev: float | None, stats: dict,
-                carry: dict | None = None) -> None:
+                carry: dict | None = None, descent: dict | None = None) -> None:
         """Resume from :meth:`state` values (vectors are copied).
 
         The factorisation that the uninterrupted run had in hand is not kept: the
         first step after a resume factorises once more (one more in ``stats`` and in
-        that step's count), and otherwise does what the uninterrupted run does."""
+        that step's count), and otherwise does what the uninterrupted run does.
+        With ``descent`` (:meth:`state` inside a jump) :meth:`run` first finishes
+        that jump from the factorisation it was about to make, which it makes
+        anyway: the jump goes on as the uninterrupted one did."""
+        if descent is not None:
+            descent = {**descent, "w": descent["w"].copy(),
+                       "kicked": descent["kicked"].copy()}
+        self._resume = descent
         carry = carry or {}
         self._carry_skip = int(carry.get("skip", 0))
         self._carry_stalls = int(carry.get("stalls", 0))
@@ -786,8 +810,12 @@ class StablePath:
         """Yield every accepted point and every jump (a jump is followed by the
         point it lands on) until ``target`` or ``max_steps``."""
         o = self.opts
+        if self._resume is not None:
+            res, self._resume = self._resume, None
+            self._step_f0 = res["f0"]
+            yield from self._jump_items(None, res["mu"], res)
         while not self.done() and self.step < o.max_steps:
-            f0 = self.stats.factorizations
+            f0 = self._step_f0 = self.stats.factorizations
             while True:
                 mu_new = self.mu + self.sign * self.dmu
                 if self.sign * (mu_new - self.target) > 0:
@@ -829,16 +857,20 @@ class StablePath:
                     w_pred.destroy()
                     continue
                 start = w if (ok and index > 0 and not far and not skipped) else w_pred
-                jump = self._jump(start, mu_new)
+                yield from self._jump_items(start, mu_new)
                 w.destroy()
-                if jump is None:       # no instability: the descent came back
-                    w_pred.destroy()
-                    yield self._point(0, f0, False)
-                    break
-                yield jump
-                yield self._point(jump.descent_iterations, f0, True)
                 w_pred.destroy()
                 break
+
+    def _jump_items(self, start: PETSc.Vec | None, mu: float, resume: dict | None = None):
+        """The jump at ``mu`` and the point it lands on (the point alone when the
+        descent came back)."""
+        jump = self._jump(start, mu, resume)
+        if jump is None:       # no instability: the descent came back
+            yield self._point(0, self._step_f0, False)
+            return
+        yield jump
+        yield self._point(jump.descent_iterations, self._step_f0, True)
 
     def _accept(self, w: PETSc.Vec, mu: float, its: int, jumped: bool,
                 carried: bool = False) -> None:
@@ -943,20 +975,38 @@ class StablePath:
         v.destroy()
         return index
 
-    def _jump(self, start: PETSc.Vec, mu: float) -> JumpRecord | None:
+    def _jump(self, start: PETSc.Vec | None, mu: float,
+              resume: dict | None = None) -> JumpRecord | None:
+        """Kick ``start`` along its most negative curvature and descend at ``mu``
+        (module docstring); ``resume``: go on with the descent of :meth:`state`."""
         o = self.opts
         e_before = (self.prob.energy(self.w, self.mu)
                     + (mu - self.mu) * self._dL_dmu(self.w, self.mu))
-        w = start.copy()
-        index_before = self._leave(w, mu)
-        kicked = w.copy()
+        other = [m for m in JUMP_METHODS if m != o.jump_method][0]
+        if resume is None:
+            w = start.copy()
+            index_before = self._leave(w, mu)
+            kicked = w.copy()
+            phase, loop = 0, None
+        else:
+            w, kicked = resume["w"], resume["kicked"]
+            index_before, phase, loop = resume["index_before"], resume["phase"], resume["loop"]
+        self._descent = {"mu": mu, "w": w, "kicked": kicked, "index_before": index_before,
+                         "phase": phase, "f0": self._step_f0}
         try:
-            its = self._descend(w, mu, o.jump_method)
-        except PathError as exc:
-            other = [m for m in JUMP_METHODS if m != o.jump_method][0]
-            log.warning("%s; trying %s from the same kick", exc, other)
-            kicked.copy(w)
-            its = o.descent_max_it + self._descend(w, mu, other)
+            if phase == 0:
+                try:
+                    its = self._descend(w, mu, o.jump_method, loop)
+                except PathError as exc:
+                    log.warning("%s; trying %s from the same kick", exc, other)
+                    kicked.copy(w)
+                    self._descent = {**self._descent, "phase": 1}
+                    self._descent.pop("loop", None)
+                    its = o.descent_max_it + self._descend(w, mu, other)
+            else:
+                its = o.descent_max_it + self._descend(w, mu, other, loop)
+        finally:
+            self._descent = None
         kicked.destroy()
         log.info("jump at mu = %.10g: %d factorisations", mu, its)
         dist = self.distance(w, self.w)
@@ -977,7 +1027,8 @@ class StablePath:
             log.warning("energy rose by %.3g at the jump at mu = %.8g", -rec.energy_drop, mu)
         return rec
 
-    def _descend(self, w: PETSc.Vec, mu: float, method: str) -> int:
+    def _descend(self, w: PETSc.Vec, mu: float, method: str,
+                 resume: dict | None = None) -> int:
         """Shifted Newton (or pseudo-transient) descent at fixed ``mu``, in place,
         to a converged state of index 0; returns the factorisations used.  When
         the chosen method fails, the jump tries the other one from the same kick.
@@ -985,24 +1036,32 @@ class StablePath:
         After an accepted step the same factorisation is tried again (up to
         ``DESCENT_REUSE`` times): a step it gives is taken under the same rule
         (``L`` falls; for pseudo-transient the residual falls), otherwise the
-        tangent is factorised anew at the current state."""
+        tangent is factorised anew at the current state.
+
+        Before each factorisation :attr:`descent_hook` is called with the loop's
+        scalars in :meth:`state`; ``resume`` (those scalars) goes on from there."""
         o = self.opts
         pt = method == "pseudo_transient"
         self._refresh(w)
-        self.prob.jacobian(w, mu, self._J)
-        scale = self._shift_scale(w, mu)
-        facts = self._feasible(w, mu, scale)
-        c = scale * 1e-2
-        c_min = scale * 1e-9
-        L = self.lagrangian(w, mu)
-        r_old = self.F.norm()
-        trial = w.duplicate()
-        reuse = 0       # steps taken with the current factorisation since it was made
-        at_rest = False     # an equilibrium of the shifted steps, checked with c = 0
         krylov = o.corrector == "newton_krylov"
         max_reuse = DESCENT_KRYLOV_REUSE if krylov else DESCENT_REUSE
-        escapes = 0
-        c_floor = 0.0   # the shift last needed for a positive J + c B, decaying
+        if resume is None:
+            self.prob.jacobian(w, mu, self._J)
+            scale = self._shift_scale(w, mu)
+            facts = self._feasible(w, mu, scale)
+            c = scale * 1e-2
+            L = self.lagrangian(w, mu)
+            r_old = self.F.norm()
+            at_rest = False     # an equilibrium of the shifted steps, checked with c = 0
+            escapes = 0
+            c_floor = 0.0   # the shift last needed for a positive J + c B, decaying
+        else:
+            scale, facts, c, L, r_old = (resume[k] for k in ("scale", "facts", "c", "L",
+                                                             "r_old"))
+            at_rest, escapes, c_floor = resume["at_rest"], resume["escapes"], resume["c_floor"]
+        c_min = scale * 1e-9
+        trial = w.duplicate()
+        reuse = 0       # steps taken with the current factorisation since it was made
         while True:
             if self._refresh_changed(w):
                 L = self.lagrangian(w, mu)
@@ -1011,6 +1070,11 @@ class StablePath:
             if self._fact is None:
                 reuse = 0
             if reuse == 0:
+                if self._descent is not None and self.descent_hook is not None:
+                    self._descent["loop"] = {
+                        "scale": scale, "facts": facts, "c": c, "L": L, "r_old": r_old,
+                        "at_rest": at_rest, "escapes": escapes, "c_floor": c_floor}
+                    self.descent_hook()
                 if facts >= o.descent_max_it or c > DESCENT_MAX_SHIFT * scale:
                     break
                 facts += 1

@@ -108,6 +108,51 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
         assert (a.phase.values == b.phase.values).all()
 
 
+class _Killed(Exception):
+    pass
+
+
+@pytest.mark.mpi
+def test_a_checkpoint_inside_a_jump_resumes_its_descent(small_run, tmp_path, monkeypatch):
+    """With a checkpoint due at every chance, the run is stopped right after the
+    checkpoint written between two factorisations of its first jump's descent; the
+    resumed run starts inside that descent and ends with the records of the
+    uninterrupted run."""
+    import pshell.jobs.collapse as job
+    from pshell.jobs import checkpoint
+
+    ref, _ = small_run
+    out = str(tmp_path / "k.nc")
+    cfg = build_config(SMALL)
+    monkeypatch.setattr(checkpoint.Timer, "due", lambda self: True)
+    save = job._save_checkpoint
+    inside = []
+
+    def save_then_stop(path, driver, *args):
+        save(path, driver, *args)
+        if driver.state()["descent"] is not None:
+            inside.append(path)
+            if len(inside) == 3:
+                raise _Killed
+
+    monkeypatch.setattr(job, "_save_checkpoint", save_then_stop)
+    with pytest.raises(_Killed):
+        run_collapse(cfg, PETSc.COMM_WORLD, out)
+    monkeypatch.setattr(job, "_save_checkpoint", save)
+    meta = checkpoint.read(inside[-1], checkpoint.config_hash(cfg),
+                           PETSc.COMM_WORLD.getSize(), PETSc.COMM_WORLD)["meta"]
+    assert meta["descent"] is not None and len(meta["jumps"]) == 0
+    ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, out, resume=True)
+    ds = PETSc.COMM_WORLD.tompi4py().bcast(ds, root=0)
+    assert ds.sizes == ref.sizes
+    for name in ("dV_over_V0", "pressure", "energy_total", "jump_dV_over_V0",
+                 "jump_energy_after", "jump_factorizations"):
+        assert np.allclose(ref[name].values, ds[name].values, rtol=1e-10, atol=1e-14), name
+    # the descent went on where it was (a run restarted at the step would have redone
+    # the step's tries and the descent's first factorisations)
+    assert ds.attrs["stats_factorizations"] == ref.attrs["stats_factorizations"]
+
+
 @pytest.mark.parametrize("key,value,msg", [
     ("target", 1.5, "collapse.target must be in (0, 0.99]"),
     ("jump_method", "magic", "jump_method must be one of"),

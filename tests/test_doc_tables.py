@@ -150,16 +150,17 @@ TABLES = [
     Table(
         name="assembly",
         header=["level", "ranks", "dofs", "residual", "tangent", "(kernel)", "factor",
-                "refactor", "tan/fac", "res/fac", "mem MiB"],
+                "refactor", "solve", "tan/fac", "res/fac", "refac/solve", "mem MiB"],
         files=["assembly.json"],
         keys=["level", "ranks"],
         columns={
             "level": _col("level"), "ranks": _col("ranks"), "dofs": _col("dofs"),
             "residual": _col("residual_s"), "tangent": _col("tangent_s"),
             "(kernel)": _col("tangent_kernel_s"), "factor": _col("factor_s"),
-            "refactor": _col("refactor_numeric_s"),
+            "refactor": _col("refactor_numeric_s"), "solve": _col("solve_s"),
             "tan/fac": lambda r: r["tangent_s"] / r["factor_s"],
             "res/fac": lambda r: r["residual_s"] / r["factor_s"],
+            "refac/solve": lambda r: r["refactor_numeric_s"] / r["solve_s"],
             "mem MiB": _col("peak_memory_MiB"),
         },
         fixed={"quadrature": 3},  # "the default 3-point quadrature"

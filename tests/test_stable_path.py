@@ -330,3 +330,64 @@ def test_a_descent_along_a_soft_valley_lowers_its_shift_by_the_gain(monkeypatch)
     monkeypatch.setattr(stable_path, "DESCENT_GOOD_GAIN", math.inf)
     slow = descend()
     assert fast <= 15 and slow >= 4 * fast, (fast, slow)   # 13 and 70 when written
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("at", [1, 2, 3])
+def test_a_jump_resumed_from_its_descent_ends_as_the_uninterrupted_one(at):
+    """A checkpoint taken inside a jump (between two factorisations of its descent)
+    resumes the descent where it was: the jump, the point it lands on and the rest
+    of the path are those of the uninterrupted run."""
+    k = 0.5
+    prob = snap_spring(k)
+    kw = dict(dmu=0.05, dmu_min=1e-7, dmu_max=0.2, restart_dmu=0.05)
+    w0 = _left_state(prob, k, -2.0)
+    ref = StablePath(prob, w0, -2.0, 2.0, StablePathOptions(**kw))
+    calls = []
+    ref.descent_hook = lambda: calls.append(1)
+
+    def record(item):
+        if isinstance(item, JumpRecord):
+            return ("jump", item.mu, item.energy_after, item.index_before,
+                    item.descent_iterations)
+        return ("point", item.mu, prob.gather(item.w).copy())
+
+    items = [record(item) for item in ref.run()]
+    n_ref = len(calls)
+    assert n_ref > at, n_ref
+    done, saved = [], {}
+
+    def hook():
+        calls.append(1)
+        if len(calls) == n_ref + at:
+            st = first.state()
+            d = st["descent"]
+            assert d is not None
+            saved.update({**st, "w": st["w"].copy(), "descent": {
+                **d, "w": d["w"].copy(), "kicked": d["kicked"].copy()},
+                "w_prev": None if st["w_prev"] is None else st["w_prev"].copy()})
+            raise _Stop
+
+    first = StablePath(prob, w0, -2.0, 2.0, StablePathOptions(**kw))
+    first.descent_hook = hook
+    with pytest.raises(_Stop):
+        for item in first.run():
+            done.append(record(item))
+    second = StablePath(prob, w0, -2.0, 2.0, StablePathOptions(**kw))
+    second.restore(saved["mu"], saved["dmu"], saved["step"], saved["w"], saved["w_prev"],
+                   saved["mu_prev"], saved["stats"], saved["carry"], saved["descent"])
+    rest = [record(item) for item in second.run()]
+    assert len(done) + len(rest) == len(items)
+    assert rest[0][0] == "jump"
+    for a, b in zip(items[len(done):], rest, strict=True):
+        assert a[:2] == b[:2]
+        if a[0] == "jump":
+            assert a[2] == pytest.approx(b[2], rel=1e-13) and a[3:] == b[3:]
+        else:
+            assert np.abs(a[2] - b[2]).max() < 1e-12
+    # the factorisation the descent was about to make is the first after the resume
+    assert second.stats.factorizations == ref.stats.factorizations

@@ -15,9 +15,11 @@ convex hull over more than the area ``pi R h`` of a buckling dimple).
 Checkpoints (``OUT.ckpt.npz`` beside the output, rank 0, atomic) hold the
 driver's state (in the original vertex order: a mesh is not distributed the same
 way twice) and every record (the contact candidates are searched again at the
-restored state), and are written at
-step boundaries every ``checkpoint_interval`` seconds; ``--resume`` continues
-from one on the same number of ranks and gives the same records as an
+restored state), and are written every ``checkpoint_interval`` seconds at
+step boundaries and inside a jump, between two factorisations of its descent
+(``meta["descent"]``, with the arrays ``w_descent`` and ``w_kicked``: at level 6 a
+jump can take hours); ``--resume`` continues from one on the same number of
+ranks (inside the descent where it was) and gives the same records as an
 uninterrupted run.
 """
 
@@ -108,18 +110,29 @@ class _Recorder:
         return row
 
 
-def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks, shapes_at):
+def _save_checkpoint(path, path_driver, problem, rec, segment, cfg_hash, n_ranks, shapes_at,
+                     clock_s):
+    """Write the checkpoint (collective; rank 0 writes).  Inside a jump the driver's
+    state holds its descent: its two states go in as ``w_descent`` and ``w_kicked``,
+    its scalars in ``meta["descent"]``.  ``clock_s``: the run's clock now (the wall
+    time so far, over all sessions)."""
     st = path_driver.state()
     w = problem.gather_natural(st["w"])
     wp = problem.gather_natural(st["w_prev"]) if st["w_prev"] is not None else None
+    descent, extra = st["descent"], {}
+    if descent is not None:
+        extra = {"w_descent": problem.gather_natural(descent["w"]),
+                 "w_kicked": problem.gather_natural(descent["kicked"])}
+        descent = {k: v for k, v in descent.items() if k not in ("w", "kicked")}
     if rec.X is None:
         return
     meta = {"mu": st["mu"], "dmu": st["dmu"], "step": st["step"], "mu_prev": st["mu_prev"],
-            "stats": st["stats"], "carry": st["carry"],
+            "stats": st["stats"], "carry": st["carry"], "descent": descent,
+            "clock_s": clock_s,
             "rows": rec.rows, "jumps": rec.jumps, "segment": segment,
             "config_hash": cfg_hash, "n_ranks": n_ranks, "layout": checkpoint.CHECKPOINT_LAYOUT}
     checkpoint.write(path, meta, {"w": w, "w_prev": np.zeros(0) if wp is None else wp,
-                                  "has_prev": np.array(wp is not None),
+                                  "has_prev": np.array(wp is not None), **extra,
                                   **{f"shape_{k}": v for k, v in shapes_at.items()}})
 
 
@@ -157,12 +170,19 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
         w = problem.scatter_natural(data["w"] if rank0 else None)
         wp = (problem.scatter_natural(data["w_prev"] if rank0 else None)
               if bool(data["has_prev"]) else None)
+        descent = meta.get("descent")
+        if descent is not None:
+            descent = {**descent,
+                       "w": problem.scatter_natural(data["w_descent"] if rank0 else None),
+                       "kicked": problem.scatter_natural(data["w_kicked"] if rank0 else None)}
         driver.restore(meta["mu"], meta["dmu"], meta["step"], w, wp, meta["mu_prev"],
-                       meta["stats"], meta.get("carry"))
+                       meta["stats"], meta.get("carry"), descent)
         rec.rows, rec.jumps = list(meta["rows"]), list(meta["jumps"])
-        if rec.rows:
-            # the run's clock goes on from where the checkpoint left it (wall_s per step and
-            # wall_time_s are totals over all sessions)
+        # the run's clock goes on from where the checkpoint left it (wall_s per step and
+        # wall_time_s are totals over all sessions); older checkpoints: the last step's
+        if "clock_s" in meta:
+            t0 -= meta["clock_s"]
+        elif rec.rows:
             t0 -= total_wall_time([r["wall_s"] for r in rec.rows])
         seg = int(meta["segment"])
         if rank0:
@@ -202,6 +222,19 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
     """Run the driver through the remaining segments; returns the segment reached."""
     V0 = model.reference_volume
     timer = checkpoint.Timer(cc.checkpoint_interval, model.comm)
+
+    def save():
+        _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at,
+                         time.perf_counter() - t0)
+        timer.saved()
+
+    def in_descent():
+        # a jump can take longer than the interval (hours at level 6): it is saved
+        # between its factorisations too
+        if timer.due():
+            save()
+
+    driver.descent_hook = in_descent
     pending = None
     while True:
         for item in driver.run():
@@ -217,8 +250,7 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
             if rank0 and progress is not None:
                 progress(row, len(rec.jumps))
             if timer.due():
-                _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
-                timer.saved()
+                save()
         if not driver.done():
             break   # max_steps
         lim = limit_points(model, problem.asm.local_displacement(driver.w))
@@ -228,8 +260,7 @@ def _drive(driver, rec, problem, model, cc, segments, seg, shapes_at, ckpt, chas
         if seg >= len(segments):
             break
         driver.target = V0 * (1.0 - segments[seg])
-        _save_checkpoint(ckpt, driver, problem, rec, seg, chash, n_ranks, shapes_at)
-        timer.saved()
+        save()
     return seg
 
 
