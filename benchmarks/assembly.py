@@ -1,5 +1,6 @@
 """Assembly benchmark: residual and tangent assembly against one MUMPS LDL^T
-factorisation of the same (bordered, pressure-controlled) tangent.
+factorisation of the same (bordered, pressure-controlled) tangent, and one solve with it
+(the unit of a GMRES iteration of the Newton-Krylov corrector).
 
 Usage::
 
@@ -94,11 +95,14 @@ def worker(level: int, repeat: int, quadrature: int) -> dict:
         ksp.setUp()
 
     t_refac = timed(refactor, 2) - t_tan
+    x = w.duplicate()
+    F.setRandom()
+    t_solve = timed(lambda: ksp.solve(F, x), max(10, 2 * repeat))
     mem = mpi.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024.0
     return {"level": level, "ranks": mpi.size, "dofs": model.n_dofs,
             "quadrature": quadrature, "setup_s": setup, "residual_s": t_res,
             "tangent_s": t_tan, "tangent_kernel_s": t_kernel, "factor_s": t_fac,
-            "refactor_numeric_s": t_refac, "peak_memory_MiB": mem}
+            "refactor_numeric_s": t_refac, "solve_s": t_solve, "peak_memory_MiB": mem}
 
 
 def main() -> None:
@@ -145,12 +149,13 @@ def main() -> None:
 def print_row(r: dict, header: bool) -> None:
     if header:
         print(f"{'level':>5} {'ranks':>5} {'dofs':>8} {'residual':>9} {'tangent':>8} "
-              f"{'(kernel)':>9} {'factor':>8} {'refactor':>9} {'tan/fac':>8} {'res/fac':>8} "
-              f"{'mem MiB':>8}")
+              f"{'(kernel)':>9} {'factor':>8} {'refactor':>9} {'solve':>7} {'tan/fac':>8} "
+              f"{'res/fac':>8} {'refac/solve':>11} {'mem MiB':>8}")
     print(f"{r['level']:5d} {r['ranks']:5d} {r['dofs']:8d} {r['residual_s']:9.3f} "
           f"{r['tangent_s']:8.3f} {r['tangent_kernel_s']:9.3f} {r['factor_s']:8.3f} "
-          f"{r['refactor_numeric_s']:9.3f} {r['tangent_s'] / r['factor_s']:8.3f} "
-          f"{r['residual_s'] / r['factor_s']:8.3f} {r['peak_memory_MiB']:8.0f}", flush=True)
+          f"{r['refactor_numeric_s']:9.3f} {r['solve_s']:7.4f} {r['tangent_s'] / r['factor_s']:8.3f} "
+          f"{r['residual_s'] / r['factor_s']:8.3f} {r['refactor_numeric_s'] / r['solve_s']:11.1f} "
+          f"{r['peak_memory_MiB']:8.0f}", flush=True)
 
 
 if __name__ == "__main__":
