@@ -153,9 +153,10 @@ def print_row(r: dict, header: bool) -> None:
               f"{'res/fac':>8} {'refac/solve':>11} {'mem MiB':>8}")
     print(f"{r['level']:5d} {r['ranks']:5d} {r['dofs']:8d} {r['residual_s']:9.3f} "
           f"{r['tangent_s']:8.3f} {r['tangent_kernel_s']:9.3f} {r['factor_s']:8.3f} "
-          f"{r['refactor_numeric_s']:9.3f} {r['solve_s']:7.4f} {r['tangent_s'] / r['factor_s']:8.3f} "
-          f"{r['residual_s'] / r['factor_s']:8.3f} {r['refactor_numeric_s'] / r['solve_s']:11.1f} "
-          f"{r['peak_memory_MiB']:8.0f}", flush=True)
+          f"{r['refactor_numeric_s']:9.3f} {r['solve_s']:7.4f} "
+          f"{r['tangent_s'] / r['factor_s']:8.3f} {r['residual_s'] / r['factor_s']:8.3f} "
+          f"{r['refactor_numeric_s'] / r['solve_s']:11.1f} {r['peak_memory_MiB']:8.0f}",
+          flush=True)
 
 
 if __name__ == "__main__":

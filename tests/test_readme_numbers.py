@@ -83,6 +83,8 @@ P4 = "docs/sweeps/phase/points/lam4_slenderness90.nc"
 P025 = "docs/sweeps/phase/points/lam0.25_slenderness90.nc"
 RH30 = "docs/collapse/rh30_level4.nc"
 P110 = "docs/sweeps/phase/points/lam1_slenderness110.nc"
+RH50L5 = "docs/collapse/rh50_level5_partial.nc"
+RH50 = "docs/collapse/rh50_level4.nc"
 
 #: (file, function of the open dataset giving the text the README quotes)
 CLAIMS = [
@@ -124,9 +126,31 @@ CLAIMS = [
                      + f"{d.attrs['energy_peak_dV_over_V0']:.4f}; contact from "
                      f"{d.attrs['contact_onset_dV_over_V0']:.3f}; smallest brute-force gap "
                      f"{np.nanmin(d.min_gap_brute_over_h.values):.2f} h"),
+    (RH50L5, lambda d: f"its checkpoint's records to {float(d.dV_over_V0[-1]):.4f}"),
+    (RH50L5, lambda d: f"first jump at ΔV/V₀ = {float(d.jump_dV_over_V0[0]):.6f} from p = "
+                       f"{float(d.jump_pressure_before_over_pci[0]):.5f} p_ci to "
+                       f"{float(d.jump_pressure_after_over_pci[0]):.5f} p_ci"),
+    (RH50L5, lambda d: f"The jump took {int(d.jump_factorizations[0])} factorisations"),
+    (RH50L5, lambda d: f"then no jump at all up to {float(d.dV_over_V0[-1]):.4f} "
+                       f"({int((d.dV_over_V0.values > float(d.jump_dV_over_V0[0])).sum())} steps"
+                       if d.attrs["n_jumps"] == 1 else "more than one jump"),
+    (RH50L5, lambda d: _level_pair(d, 0.06) + " at\n    ΔV/V₀ = 0.06, " + _level_pair(d, 0.09)
+                       + " at 0.09"),
     (P110, lambda d: ", ".join(f"{_scaled_energy(d, x):.3f}" for x in (0.06, 0.1, 0.3, 0.6))
                      + f", {_scaled_energy(d, 0.9):.3f} at the same volumes"),
 ]
+
+
+def _level_pair(d5, x):
+    """``U4 / U5 and p4 / p5 p_ci`` at dV/V0 = x: the level-4 run against ``d5``."""
+    with _open(RH50) as d4:
+        u4, p4 = _at_interp(d4, "energy_total", x), _at_interp(d4, "pressure_over_pci", x)
+    u5, p5 = _at_interp(d5, "energy_total", x), _at_interp(d5, "pressure_over_pci", x)
+    return f"{u4:.4e} / {u5:.4e} and {p4:.5f} / {p5:.5f} p_ci".replace("e-0", "e-")
+
+
+def _at_interp(ds, var, x):
+    return float(np.interp(x, ds.dV_over_V0.values, ds[var].values))
 
 
 def _scaled_energy(ds, x):
