@@ -56,6 +56,9 @@ descent lands back next to the old state (moved less than ``jump_min_move``)
 or with an energy drop below ``1e-6`` of the energy (a slide along a nearly
 free direction, such as a dimple moving on a nearly perfect sphere), there
 was no instability after all, and the state is accepted as a step.
+Before each factorisation of a descent :attr:`StablePath.descent_hook` is called, so
+that a job can checkpoint inside a jump (:meth:`StablePath.state` then holds the
+descent, and :meth:`StablePath.restore` with it goes on where the descent was).
 
 The backward-Euler pseudo-dynamics of the study,
 ``(B / dt + J) dw = -F`` with ``dt`` growing as the residual falls, is the same
