@@ -30,7 +30,9 @@ def main() -> None:
     with np.load(args.checkpoint) as z:
         meta = json.loads(str(z["meta"]))
     rows, jumps = meta["rows"], meta["jumps"]
-    data = {k: ("step", np.array([r[k] for r in rows])) for k in rows[0] if k != "phase"}
+    # a resumed run's later records may hold variables its first ones lack (NaN there)
+    keys = dict.fromkeys(k for r in rows for k in r if k != "phase")
+    data = {k: ("step", np.array([r.get(k, np.nan) for r in rows])) for k in keys}
     data["phase"] = ("step", np.array([r["phase"] for r in rows], dtype=str))
     for k in (jumps[0] if jumps else {}):
         data[k] = ("jump", np.array([j[k] for j in jumps], dtype=float))

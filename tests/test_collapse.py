@@ -48,8 +48,14 @@ def test_collapse_reaches_target_through_stable_states(small_run):
         ds.jump_pressure_before_over_pci[0])
     assert int(ds.jump_n_indentations_after[0]) >= 1 and int(ds.jump_n_indentations_before[0]) == 0
     for name in ("energy_contact", "min_gap_over_h", "contact_area", "ridge_corners", "phase",
-                 "newton_its", "factorizations"):
+                 "newton_its", "factorizations", "stretch_min", "stretch_max"):
         assert name in ds
+    # a shallow dimple at R/h = 30: membrane strains of a few percent at most, none at
+    # the start (the reference state)
+    s_lo, s_hi = ds.stretch_min.values, ds.stretch_max.values
+    assert s_lo[0] == pytest.approx(1.0, abs=1e-12) and s_hi[0] == pytest.approx(1.0, abs=1e-12)
+    assert (0.9 < s_lo).all() and (s_lo[1:] < 1.0).all() and (s_hi < 1.1).all()
+    assert ds.attrs["stretch_min_all"] == pytest.approx(float(s_lo.min()))
     assert ds.attrs["final_phase"] in ("single", "double", "multiple")
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from continuation.stable_path import JumpRecord, PathError, StablePath
+from pshell.analysis.strain import SVK_SOFTENING_STRETCH, stretch_range
 from pshell.config import RunConfig
 from pshell.io import total_wall_time
 from pshell.jobs import checkpoint
@@ -47,7 +48,7 @@ STEP_VARS = ("dV_over_V0", "pressure", "pressure_over_pci", "energy_membrane",
              "energy_bending", "energy_contact", "energy_total", "w_min", "w_max",
              "min_gap_over_h", "min_gap_brute_over_h", "contact_area", "n_contact_pairs",
              "n_negative", "n_indentations", "ridge_corners", "elongation", "depth_max_over_h",
-             "newton_its", "factorizations", "jumped", "wall_s")
+             "stretch_min", "stretch_max", "newton_its", "factorizations", "jumped", "wall_s")
 JUMP_VARS = ("jump_dV_over_V0", "jump_dV_over_V0_last_stable", "jump_pressure_before_over_pci",
              "jump_pressure_after_over_pci", "jump_energy_before", "jump_energy_after",
              "jump_n_indentations_before", "jump_n_indentations_after", "jump_index_before",
@@ -83,6 +84,7 @@ class _Recorder:
 
     def record(self, point, mu, its, facts, jumped, t0, check_gap: bool) -> dict | None:
         obs = self.problem.observe(point, mu)
+        s_min, s_max = stretch_range(self.model, self.problem.asm.local_displacement(point))
         x = self.shape(point)
         if self.X is None:
             return None
@@ -100,6 +102,7 @@ class _Recorder:
                "n_negative": 0, "n_indentations": m.n_indentations,
                "ridge_corners": m.ridge_corners, "elongation": m.elongation,
                "depth_max_over_h": m.as_dict().get("depth_max", 0.0) / self.h,
+               "stretch_min": s_min, "stretch_max": s_max,
                "newton_its": its, "factorizations": facts, "jumped": bool(jumped),
                "wall_s": time.perf_counter() - t0, "phase": m.phase}
         self.rows.append(row)
@@ -288,7 +291,8 @@ def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, fi
     from pshell.io import provenance
 
     rows = rec.rows
-    data = {k: ("step", np.array([r[k] for r in rows])) for k in STEP_VARS}
+    # records of a checkpoint written before a variable existed read as NaN there
+    data = {k: ("step", np.array([r.get(k, math.nan) for r in rows])) for k in STEP_VARS}
     data["phase"] = ("step", np.array([r["phase"] for r in rows], dtype=str))
     for k in JUMP_VARS:
         data[k] = ("jump", np.array([j[k] for j in rec.jumps], dtype=float))
@@ -341,12 +345,19 @@ def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, fi
                  final_phase=rows[-1]["phase"], final_n_indentations=rows[-1]["n_indentations"],
                  final_ridge_corners=rows[-1]["ridge_corners"],
                  min_gap_brute_over_h_all=float(np.nanmin(ds.min_gap_brute_over_h.values)),
+                 stretch_min_all=_nan_extreme(ds.stretch_min.values, np.nanmin),
+                 stretch_max_all=_nan_extreme(ds.stretch_max.values, np.nanmax),
                  contact_onset_dV_over_V0=float(x[np.argmax(ds.contact_area.values > 0)])
                  if (ds.contact_area.values > 0).any() else math.nan)
     attrs.update(provenance())
     ds.attrs.update({k: (int(v) if isinstance(v, bool | np.bool_) else v)
                      for k, v in attrs.items() if v is not None})
     return ds
+
+
+def _nan_extreme(v: np.ndarray, f) -> float:
+    """``f`` (nanmin or nanmax) of ``v``; NaN when every entry is NaN."""
+    return float(f(v)) if np.isfinite(v).any() else math.nan
 
 
 def format_collapse(ds) -> str:
@@ -371,4 +382,9 @@ def format_collapse(ds) -> str:
                  f"N = {a['final_ridge_corners']}; beta = {a.get('energy_beta', math.nan):.3f} "
                  f"+- {a.get('energy_beta_stderr', math.nan):.3f}; smallest gap "
                  f"{a['min_gap_brute_over_h_all']:.3f} h")
+    s_min = a.get("stretch_min_all", math.nan)
+    if math.isfinite(s_min):
+        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}"
+                     + (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens, a fold "
+                        "sharper than the mesh)" if s_min < SVK_SOFTENING_STRETCH else ""))
     return "\n".join(lines)

@@ -19,6 +19,8 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``first_jump_pressure_after_over_pci``  p/p_ci after it
 ``contact_onset_dV_over_V0``  first state with self-contact
 ``min_gap_brute_over_h_all``  smallest brute-force gap of the run / h
+``stretch_min_all``        smallest principal stretch of the run (NaN for points run
+                           before it was recorded; :mod:`pshell.analysis.strain`)
 ``final_dV_over_V0``, ``final_pressure_over_pci``  the last state
 ``contact_range_over_h``   range of the contact penalty / h (mesh dependent)
 ``mesh_level``, ``p_ci``, ``pogorelov_scale``  known for every point (from its config)
@@ -78,6 +80,8 @@ FLOATS = {
                                  "dV/V0 of the first state with self-contact"),
     "min_gap_brute_over_h_all": ("min_gap_brute_over_h_all", "1",
                                  "smallest brute-force gap of the run / h"),
+    "stretch_min_all": ("stretch_min_all", "1",
+                        "smallest principal stretch of the mid-surface over the run"),
     "contact_range_over_h": ("contact_range_over_h", "1", "contact penalty range / h"),
     "wall_time_s": ("wall_time_s", "s", "wall time of the run, all its sessions"),
 }

@@ -1,0 +1,108 @@
+"""Principal stretches of the states kept by a collapse sweep's points, for points run
+before the collapse recorded ``stretch_min`` per step.
+
+    python scripts/point_stretches.py OUT_DIR --config jobs/collapse_study.toml \
+        --out OUT_DIR/stretches.json
+
+For every ``OUT_DIR/points/<slug>.nc`` that holds a final shape, and every
+``<slug>.ckpt.npz`` (its last accepted state ``w``, a descent's state ``w_descent`` and
+its saved shapes), the smallest and largest principal stretch of the mid-surface over
+all quadrature points (:func:`pshell.analysis.strain.stretch_range`).  The model is
+built from ``--config`` with the slug's ``lam`` and ``slenderness`` and the level in
+the file (level 4 for checkpoints, the sweep's level).  One rank (shapes are turned
+back into states serially).  The JSON records commit, date, machine and command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import re
+import sys
+
+import numpy as np
+
+
+def _model(config: str, lam: float, slenderness: float, level: int):
+    from petsc4py import PETSc
+
+    from pshell.config import load_config
+    from pshell.problems.collapse import CollapseProblem
+    from pshell.shell.model import build_model
+
+    cfg = load_config(config, [f"shell.lam={lam}", f"shell.slenderness={slenderness}",
+                               f"mesh.level={level}"])
+    model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, PETSc.COMM_WORLD)
+    return model, CollapseProblem(model, cfg.collapse.contact)
+
+
+def _reference_limit(model) -> np.ndarray:
+    """Limit positions of the reference surface in the original vertex order."""
+    loc = model.local
+    own = loc.owned_vertices
+    out = np.empty((loc.n_vertices_global, 3))
+    out[loc.vertex_gid[own]] = model.limit_rows.tocsr() @ loc.points[own]
+    return out
+
+
+def main() -> None:
+    import petsc4py
+
+    petsc4py.init(sys.argv[:1])
+    import xarray as xr
+
+    from pshell.analysis.strain import SVK_SOFTENING_STRETCH, stretch_range
+    from pshell.io import atomic_path, provenance
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sweep_dir")
+    ap.add_argument("--config", required=True)
+    ap.add_argument("--level", type=int, default=4, help="mesh level of the checkpoints")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args()
+    results = []
+    files = sorted(glob.glob(os.path.join(args.sweep_dir, "points", "*.nc"))
+                   + glob.glob(os.path.join(args.sweep_dir, "points", "*.ckpt.npz")))
+    for path in files:
+        name = os.path.basename(path)
+        m = re.match(r"lam([0-9.]+)_slenderness([0-9.]+)\.(nc|ckpt\.npz)$", name)
+        if m is None:
+            continue
+        lam, rh = float(m.group(1)), float(m.group(2))
+        states = {}
+        if name.endswith(".nc"):
+            with xr.open_dataset(path) as ds:
+                if "final_points" not in ds:
+                    continue
+                level = int(ds.attrs["mesh_level"])
+                model, prob = _model(args.config, lam, rh, level)
+                disp = ds["final_points"].values - _reference_limit(model)
+                dv = float(ds["dV_over_V0"].values[-1])
+                states[f"final, dV/V0 = {dv:.4f}"] = prob.state_from_limit(disp)
+        else:
+            model, prob = _model(args.config, lam, rh, args.level)
+            with np.load(path) as z:
+                meta = json.loads(str(z["meta"]))
+                dv = meta["rows"][-1]["dV_over_V0"]
+                for key in sorted(z.files):
+                    if key.startswith("shape_"):
+                        states[f"saved shape, dV/V0 = {key[6:]}"] = prob.state_from_limit(z[key])
+                states[f"last accepted state, dV/V0 = {dv:.4f}"] = prob.scatter_natural(z["w"])
+                if "w_descent" in z.files:
+                    states["inside a descent from it"] = prob.scatter_natural(z["w_descent"])
+        for what, w in states.items():
+            lo, hi = stretch_range(model, prob.asm.local_displacement(w))
+            results.append({"file": name, "lam": lam, "slenderness": rh, "state": what,
+                            "stretch_min": lo, "stretch_max": hi,
+                            "below_svk_softening": bool(lo < SVK_SOFTENING_STRETCH)})
+            print(f"{name:34s} {what:42s} stretch {lo:.4f} .. {hi:.4f}", flush=True)
+    doc = {"what": __doc__.splitlines()[0], "svk_softening_stretch": SVK_SOFTENING_STRETCH,
+           "command": " ".join(["python"] + sys.argv), "results": results, **provenance()}
+    with atomic_path(args.out) as tmp, open(tmp, "w") as fh:
+        json.dump(doc, fh, indent=1, default=float)
+
+
+if __name__ == "__main__":
+    main()
