@@ -301,3 +301,21 @@ def test_clean_clone_timing_is_the_file():
     text = _flat(_readme())
     assert want in text
     assert f"`make demo` took {mmss(demo['wall_s'])}" in text
+
+
+def test_stretch_table_is_the_file():
+    """docs/sweeps.md quotes the principal stretches of every finished point and of the
+    failed point's checkpoint as ``scripts/point_stretches.py`` wrote them."""
+    import json
+
+    with open(os.path.join(ROOT, "docs", "sweeps", "phase", "stretches.json")) as fh:
+        doc = json.load(fh)
+    rows = [r for r in doc["results"]
+            if r["file"].endswith(".nc") or r["file"] == "lam0.1_slenderness30.ckpt.npz"]
+    assert len(rows) >= 9
+    text = _flat(_readme())
+    for r in rows:
+        cells = [f"`{r['file']}`", r["state"], f"{r['stretch_min']:.4f}",
+                 f"{r['stretch_max']:.4f}"]
+        assert "| " + " | ".join(cells) + " |" in text, r
+    assert f"{doc['svk_softening_stretch']:.3f}" == "0.577"
