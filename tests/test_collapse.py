@@ -159,6 +159,39 @@ def test_a_checkpoint_inside_a_jump_resumes_its_descent(small_run, tmp_path, mon
     assert ds.attrs["stats_factorizations"] == ref.attrs["stats_factorizations"]
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("squash", [True, False])
+def test_a_failed_collapse_says_when_an_element_has_collapsed(tmp_path, monkeypatch, squash):
+    """A collapse whose driver fails (PathError) says in its stop message when the last
+    stable state is compressed past the softening stretch 1/sqrt(3) of the membrane law
+    (here the sphere flattened onto the plane x = 0: stretch |n_x|, near 0 along a great
+    circle), and not otherwise (the reference state)."""
+    import pshell.jobs.collapse as job
+    from continuation.stable_path import PathError
+    from helpers import set_natural
+
+    def fail(driver, rec, problem, model, *args):
+        loc = model.local
+        mpi = loc.comm.tompi4py()
+        X = np.zeros((loc.n_vertices_global, 3))
+        X[loc.vertex_gid[loc.owned_vertices]] = loc.points[loc.owned_vertices]
+        mpi.Allreduce(X.copy(), X)
+        u = np.zeros_like(X)
+        if squash:
+            u[:, 0] = -X[:, 0]
+        set_natural(problem, driver.w, u, np.zeros(problem.n_extra))
+        raise PathError("the descent at mu = 1 did not reach a stable state")
+
+    monkeypatch.setattr(job, "_drive", fail)
+    cfg = build_config({**SMALL, "mesh": {"level": 1}})
+    ds, _ = run_collapse(cfg, PETSc.COMM_WORLD, str(tmp_path / "f.nc"))
+    ds = PETSc.COMM_WORLD.tompi4py().bcast(ds, root=0)
+    msg = ds.attrs["stop_message"]
+    assert msg.startswith("the descent at mu = 1 did not reach a stable state")
+    assert ("an element has collapsed" in msg) == squash, msg
+    assert ds.attrs["finished"] == 0
+
+
 @pytest.mark.parametrize("key,value,msg", [
     ("target", 1.5, "collapse.target must be in (0, 0.99]"),
     ("jump_method", "magic", "jump_method must be one of"),

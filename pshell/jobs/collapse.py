@@ -200,7 +200,14 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
                      n_ranks, t0, rank0, progress)
     except PathError as exc:
         stop_message = str(exc)
-        log.warning("collapse stopped: %s", exc)
+        s_min, _ = stretch_range(model, problem.asm.local_displacement(driver.w))
+        if s_min < SVK_SOFTENING_STRETCH:
+            # the usual cause of such a failure at these levels: say it where it shows
+            stop_message += (f"; the last stable state has a principal stretch of {s_min:.2g} "
+                             f"(below {SVK_SOFTENING_STRETCH:.3f}, where the membrane law "
+                             "softens): an element has collapsed at a fold the mesh does not "
+                             "resolve; a finer mesh.level is needed")
+        log.warning("collapse stopped: %s", stop_message)
     stats = dict(vars(driver.stats))
     wall = time.perf_counter() - t0
     if not rank0:
