@@ -11,6 +11,12 @@ all quadrature points (:func:`pshell.analysis.strain.stretch_range`).  The model
 built from ``--config`` with the slug's ``lam`` and ``slenderness`` and the level in
 the file (level 4 for checkpoints, the sweep's level).  One rank (shapes are turned
 back into states serially).  The JSON records commit, date, machine and command.
+
+``--write`` also adds ``stretch_min_final`` and ``stretch_max_final`` (with
+``stretch_source``, this script's commit and date) to the point files that lack them, so
+that the merged sweep shows them for every finished point (a point run since 4f4d958
+has them from its own records).  The file is rewritten atomically; nothing else in it
+changes.
 """
 
 from __future__ import annotations
@@ -47,6 +53,18 @@ def _reference_limit(model) -> np.ndarray:
     return out
 
 
+def _add_attrs(path: str, attrs: dict) -> None:
+    """Add global attributes to a netCDF file, rewriting it atomically."""
+    import xarray as xr
+
+    from pshell.io import atomic_path
+
+    ds = xr.load_dataset(path)
+    ds.attrs.update(attrs)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp)
+
+
 def main() -> None:
     import petsc4py
 
@@ -61,7 +79,10 @@ def main() -> None:
     ap.add_argument("--config", required=True)
     ap.add_argument("--level", type=int, default=4, help="mesh level of the checkpoints")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--write", action="store_true",
+                    help="add the final state's stretches to point files that lack them")
     args = ap.parse_args()
+    prov = provenance()
     results = []
     files = sorted(glob.glob(os.path.join(args.sweep_dir, "points", "*.nc"))
                    + glob.glob(os.path.join(args.sweep_dir, "points", "*.ckpt.npz")))
@@ -81,6 +102,7 @@ def main() -> None:
                 disp = ds["final_points"].values - _reference_limit(model)
                 dv = float(ds["dV_over_V0"].values[-1])
                 states[f"final, dV/V0 = {dv:.4f}"] = prob.state_from_limit(disp)
+                has = "stretch_min_final" in ds.attrs
         else:
             model, prob = _model(args.config, lam, rh, args.level)
             with np.load(path) as z:
@@ -98,8 +120,12 @@ def main() -> None:
                             "stretch_min": lo, "stretch_max": hi,
                             "below_svk_softening": bool(lo < SVK_SOFTENING_STRETCH)})
             print(f"{name:34s} {what:42s} stretch {lo:.4f} .. {hi:.4f}", flush=True)
+            if args.write and what.startswith("final") and not has:
+                _add_attrs(path, {"stretch_min_final": lo, "stretch_max_final": hi,
+                                  "stretch_source": f"scripts/point_stretches.py at "
+                                  f"{prov['git_commit']}, {prov['date_utc']}"})
     doc = {"what": __doc__.splitlines()[0], "svk_softening_stretch": SVK_SOFTENING_STRETCH,
-           "command": " ".join(["python"] + sys.argv), "results": results, **provenance()}
+           "command": " ".join(["python"] + sys.argv), "results": results, **prov}
     with atomic_path(args.out) as tmp, open(tmp, "w") as fh:
         json.dump(doc, fh, indent=1, default=float)
 

@@ -29,6 +29,7 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
            OPENBLAS_NUM_THREADS="1")
 #: per-point variable of the merged sweep -> attribute of the point file
 SCALARS = {"phase": "final_phase", "n_indentations": "final_n_indentations",
+           "stretch_min_all": "stretch_min_all", "stretch_min_final": "stretch_min_final",
            "ridge_corners": "final_ridge_corners", "transient": "transient",
            "max_indentations": "max_indentations", "beta": "energy_beta",
            "beta_stderr": "energy_beta_stderr", "energy_peak": "energy_peak",
@@ -274,6 +275,15 @@ def test_figures_and_info_of_a_collapse_sweep(sweep, tmp_path, capsys):
     rows = [ln.split() for ln in text.splitlines() if ln.split()[:2] in (["0.5", "30"],
                                                                         ["2", "30"])]
     assert len(rows) == 2 and all(r[2] == "done" and r[3] == "single" for r in rows)
+    # the smallest stretch of the final state (column after p/p_ci): a shallow dimple
+    assert all(0.9 < float(r[-3]) < 1.0 for r in rows) and "!" not in text
+    from pshell.sweeps.collapse import format_collapse_sweep
+
+    with xr.open_dataset(merged) as ds:
+        soft = ds.load()
+    soft["stretch_min_final"][0, 0] = 0.3
+    text = format_collapse_sweep(soft)
+    assert " !0.300 " in text and "below 0.577: the membrane law softens" in text
 
 
 def test_figures_refuse_other_files(sweep, tmp_path, capsys):

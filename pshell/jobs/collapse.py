@@ -107,9 +107,9 @@ class _Recorder:
                "wall_s": time.perf_counter() - t0, "phase": m.phase}
         self.rows.append(row)
         log.info("dV/V0 = %.6f  p/p_ci = %.5f  U = %.4e  contact %.2e  dimples %d (%s)  "
-                 "gap %.3g h  its %d  fact %d", row["dV_over_V0"], row["pressure_over_pci"],
-                 row["energy_total"], row["energy_contact"], row["n_indentations"],
-                 row["phase"], row["min_gap_over_h"], its, facts)
+                 "gap %.3g h  stretch %.3f  its %d  fact %d", row["dV_over_V0"],
+                 row["pressure_over_pci"], row["energy_total"], row["energy_contact"],
+                 row["n_indentations"], row["phase"], row["min_gap_over_h"], s_min, its, facts)
         return row
 
 
@@ -353,6 +353,7 @@ def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, fi
                  final_ridge_corners=rows[-1]["ridge_corners"],
                  min_gap_brute_over_h_all=float(np.nanmin(ds.min_gap_brute_over_h.values)),
                  stretch_min_all=_nan_extreme(ds.stretch_min.values, np.nanmin),
+                 stretch_min_final=float(rows[-1].get("stretch_min", math.nan)),
                  stretch_max_all=_nan_extreme(ds.stretch_max.values, np.nanmax),
                  contact_onset_dV_over_V0=float(x[np.argmax(ds.contact_area.values > 0)])
                  if (ds.contact_area.values > 0).any() else math.nan)

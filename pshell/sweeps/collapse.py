@@ -21,6 +21,9 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``min_gap_brute_over_h_all``  smallest brute-force gap of the run / h
 ``stretch_min_all``        smallest principal stretch of the run (NaN for points run
                            before it was recorded; :mod:`pshell.analysis.strain`)
+``stretch_min_final``      smallest principal stretch of the final state (for points run
+                           before, added from their final shape by
+                           ``scripts/point_stretches.py --write``)
 ``final_dV_over_V0``, ``final_pressure_over_pci``  the last state
 ``contact_range_over_h``   range of the contact penalty / h (mesh dependent)
 ``mesh_level``, ``p_ci``, ``pogorelov_scale``  known for every point (from its config)
@@ -47,6 +50,7 @@ import os
 
 import numpy as np
 
+from pshell.analysis.strain import SVK_SOFTENING_STRETCH
 from pshell.errors import InputError
 from pshell.io import total_wall_time
 from pshell.sweeps.dataset import axis_coords, mark_status, status_var, sweep_attrs
@@ -82,6 +86,8 @@ FLOATS = {
                                  "smallest brute-force gap of the run / h"),
     "stretch_min_all": ("stretch_min_all", "1",
                         "smallest principal stretch of the mid-surface over the run"),
+    "stretch_min_final": ("stretch_min_final", "1",
+                          "smallest principal stretch of the mid-surface, final state"),
     "contact_range_over_h": ("contact_range_over_h", "1", "contact penalty range / h"),
     "wall_time_s": ("wall_time_s", "s", "wall time of the run, all its sessions"),
 }
@@ -300,9 +306,12 @@ def format_collapse_sweep(ds) -> str:
              + (f", {np.mean(wall[done]):.0f} s per finished run" if done.any() else "")]
     head = " ".join(f"{_label(d):>11}" for d in dims)
     lines.append(f"  {head} {'status':>7} {'phase':>8} {'N':>3} {'most':>4} {'beta':>17} "
-                 f"{'1st jump dV/V0':>14} {'p/p_ci':>8} {'level':>5} {'wall s':>7}")
+                 f"{'1st jump dV/V0':>14} {'p/p_ci':>8} {'stretch':>8} {'level':>5} "
+                 f"{'wall s':>7}")
     names = ("status", "phase", "ridge_corners", "max_indentations", "beta", "beta_stderr",
-             "first_jump_dV_over_V0", "p_c_over_pci", "mesh_level", "wall_time_s")
+             "first_jump_dV_over_V0", "p_c_over_pci", "stretch_min_final", "mesh_level",
+             "wall_time_s")
+    softened = False
     v = {k: ds[k].values for k in names}
     missing: dict[str, list[str]] = {}
     for idx in np.ndindex(*ds.status.shape):
@@ -321,13 +330,21 @@ def format_collapse_sweep(ds) -> str:
                     if np.isfinite(v["beta"][idx]) else "-")
             most = v["max_indentations"][idx]
             most = int(most) if np.isfinite(most) and most >= 0 else "-"
+            s_min = v["stretch_min_final"][idx]
+            soft = bool(s_min < SVK_SOFTENING_STRETCH)
+            softened |= soft
             row += (f" {v['phase'][idx]:>8} {n if n >= 0 else '-':>3} {most:>4} {beta:>17} "
                     f"{_num(v['first_jump_dV_over_V0'][idx], '.5f'):>14} "
-                    f"{_num(v['p_c_over_pci'][idx], '.4f'):>8}")
+                    f"{_num(v['p_c_over_pci'][idx], '.4f'):>8} "
+                    f"{('!' if soft else '') + _num(s_min, '.3f'):>8}")
         else:
-            row += f" {'-':>8} {'-':>3} {'-':>4} {'-':>17} {'-':>14} {'-':>8}"
+            row += f" {'-':>8} {'-':>3} {'-':>4} {'-':>17} {'-':>14} {'-':>8} {'-':>8}"
         row += f" {int(v['mesh_level'][idx]):>5} {_num(v['wall_time_s'][idx], '.0f'):>7}"
         lines.append(row)
+    if softened:
+        lines.append(f"  ! smallest principal stretch of the final state below "
+                     f"{SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there (a fold "
+                     "sharper than the mesh; docs/sweeps.md, \"Principal stretches\")")
     if missing:
         lines.append(f"  missing ({', '.join(_label(d) for d in dims[1:]) or 'point'}):")
         lines += [f"    {k}: {', '.join(r for r in rest if r) or 'all'}"
