@@ -284,6 +284,13 @@ def test_figures_and_info_of_a_collapse_sweep(sweep, tmp_path, capsys):
     soft["stretch_min_final"][0, 0] = 0.3
     text = format_collapse_sweep(soft)
     assert " !0.300 " in text and "below 0.577: the membrane law softens" in text
+    soft_path = os.path.join(out, "soft.nc")    # beside sweep.nc: the point files resolve
+    soft.to_netcdf(soft_path)
+    for what in ("phase", "gallery"):
+        fig = tmp_path / f"soft_{what}.png"
+        code, _, err = _cli([what, soft_path, "-o", str(fig)], capsys)
+        assert code == 0 and _png(fig), err
+    os.unlink(soft_path)
 
 
 def test_figures_refuse_other_files(sweep, tmp_path, capsys):

@@ -29,6 +29,7 @@ import os
 
 import numpy as np
 
+from pshell.analysis.strain import SVK_SOFTENING_STRETCH
 from pshell.errors import InputError
 
 GRID_DIMS = ("slenderness", "lam")
@@ -100,6 +101,15 @@ def grid(ds, selections: list[str] = ()):
     return ds.sortby(list(GRID_DIMS)).transpose(*GRID_DIMS, ...)
 
 
+def _softened(ds) -> np.ndarray:
+    """Points whose final state is compressed past the membrane law's softening stretch
+    (False where unknown: sweeps merged before ``stretch_min_final`` existed)."""
+    if "stretch_min_final" not in ds:
+        return np.zeros(ds.status.shape, dtype=bool)
+    s = ds.stretch_min_final.values
+    return np.isfinite(s) & (s < SVK_SOFTENING_STRETCH)
+
+
 def _setup_axes(ax, lam: np.ndarray, rh: np.ndarray) -> None:
     ax.set_xscale("log")
     ax.set_xticks(lam, [f"{v:g}" for v in lam])
@@ -156,6 +166,7 @@ def plot_phase(ds, path: str) -> None:
     phase = ds.phase.values.astype(str)
     corners = ds.ridge_corners.values
     transient = ds.transient.values
+    soft = _softened(ds)
     fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(lam) + 2.5),
                                     max(4.0, 0.7 * len(rh) + 2.0)))
     seen = set()
@@ -172,6 +183,9 @@ def plot_phase(ds, path: str) -> None:
                 mfc="none" if open_ else COLOURS[name])
         seen.add(name)
         seen.update({"transient"} if open_ else set())
+        if soft[i, j]:
+            ax.plot(x, y, "o", ms=17, mew=1.2, color="0.35", mfc="none")
+            seen.add("softened")
         if corners[i, j] >= 0:
             ax.annotate(f"{int(corners[i, j])}", (x, y), xytext=(8, 4),
                         textcoords="offset points", fontsize=9)
@@ -181,6 +195,10 @@ def plot_phase(ds, path: str) -> None:
     if "transient" in seen:
         handles.append(Line2D([], [], ls="none", marker="o", ms=8, color="k", mfc="none",
                               label="open: transient"))
+    if "softened" in seen:
+        handles.append(Line2D([], [], ls="none", marker="o", ms=10, mew=1.2, color="0.35",
+                              mfc="none", label=f"ring: stretch < {SVK_SOFTENING_STRETCH:.2f}\n"
+                              "(mesh-limited)"))
     for n, c in (("failed", "C3"), ("missing", "0.6")):
         if n in seen:
             handles.append(Line2D([], [], ls="none", marker="x", ms=8, mew=2, color=c, label=n))
@@ -278,6 +296,7 @@ def plot_gallery(ds, path: str, folder: str) -> None:
     lam = ds.lam.values.astype(float)
     rh = ds.slenderness.values.astype(float)
     status = ds.status.values
+    soft = _softened(ds)
     shapes = {}
     for i, j in np.ndindex(status.shape):
         if status[i, j] == 1:
@@ -306,8 +325,11 @@ def plot_gallery(ds, path: str, folder: str) -> None:
             n = int(ds.ridge_corners.values[i, j])
             draw_shape(ax, q, faces, face_val, norm, elev=elev, azim=azim, linewidth=0.05,
                        zoom=1.35)
-            ax.text2D(0.5, 0.0, f"{ds.phase.values[i, j]}, N = {n}", fontsize=7,
-                      ha="center", va="bottom", transform=ax.transAxes)
+            label = f"{ds.phase.values[i, j]}, N = {n}"
+            if soft[i, j]:
+                label += f"\nstretch {float(ds.stretch_min_final.values[i, j]):.2f} (mesh-limited)"
+            ax.text2D(0.5, 0.0, label, fontsize=7, ha="center", va="bottom",
+                      transform=ax.transAxes)
         else:
             ax = fig.add_axes(rect)
             ax.set_axis_off()
