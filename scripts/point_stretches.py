@@ -93,6 +93,7 @@ def main() -> None:
             continue
         lam, rh = float(m.group(1)), float(m.group(2))
         states = {}
+        has = True      # checkpoints: nothing to write
         if name.endswith(".nc"):
             with xr.open_dataset(path) as ds:
                 if "final_points" not in ds:
@@ -111,9 +112,15 @@ def main() -> None:
                 for key in sorted(z.files):
                     if key.startswith("shape_"):
                         states[f"saved shape, dV/V0 = {key[6:]}"] = prob.state_from_limit(z[key])
-                states[f"last accepted state, dV/V0 = {dv:.4f}"] = prob.scatter_natural(z["w"])
-                if "w_descent" in z.files:
-                    states["inside a descent from it"] = prob.scatter_natural(z["w_descent"])
+                if meta.get("layout") == "natural":
+                    states[f"last accepted state, dV/V0 = {dv:.4f}"] = prob.scatter_natural(
+                        z["w"])
+                    if "w_descent" in z.files:
+                        states["inside a descent from it"] = prob.scatter_natural(
+                            z["w_descent"])
+                else:   # older checkpoints: states in their run's partition order
+                    print(f"{name}: only its saved shapes are read (its states are in the "
+                          "partition order of the run that wrote it)", flush=True)
         for what, w in states.items():
             lo, hi = stretch_range(model, prob.asm.local_displacement(w))
             results.append({"file": name, "lam": lam, "slenderness": rh, "state": what,
