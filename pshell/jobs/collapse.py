@@ -393,6 +393,5 @@ def format_collapse(ds) -> str:
     s_min = a.get("stretch_min_all", math.nan)
     if math.isfinite(s_min):
         lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}"
-                     + (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens, a fold "
-                        "sharper than the mesh)" if s_min < SVK_SOFTENING_STRETCH else ""))
+                     + (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)" if s_min < SVK_SOFTENING_STRETCH else ""))
     return "\n".join(lines)

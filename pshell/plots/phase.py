@@ -198,7 +198,7 @@ def plot_phase(ds, path: str) -> None:
     if "softened" in seen:
         handles.append(Line2D([], [], ls="none", marker="o", ms=10, mew=1.2, color="0.35",
                               mfc="none", label=f"ring: stretch < {SVK_SOFTENING_STRETCH:.2f}\n"
-                              "(mesh-limited)"))
+                              "(membrane law softened)"))
     for n, c in (("failed", "C3"), ("missing", "0.6")):
         if n in seen:
             handles.append(Line2D([], [], ls="none", marker="x", ms=8, mew=2, color=c, label=n))
@@ -327,7 +327,7 @@ def plot_gallery(ds, path: str, folder: str) -> None:
                        zoom=1.35)
             label = f"{ds.phase.values[i, j]}, N = {n}"
             if soft[i, j]:
-                label += f"\nstretch {float(ds.stretch_min_final.values[i, j]):.2f} (mesh-limited)"
+                label += f"\nstretch {float(ds.stretch_min_final.values[i, j]):.2f} < 1/√3"
             ax.text2D(0.5, 0.0, label, fontsize=7, ha="center", va="bottom",
                       transform=ax.transAxes)
         else:

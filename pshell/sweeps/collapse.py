@@ -343,8 +343,8 @@ def format_collapse_sweep(ds) -> str:
         lines.append(row)
     if softened:
         lines.append(f"  ! smallest principal stretch of the final state below "
-                     f"{SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there (a fold "
-                     "sharper than the mesh; docs/sweeps.md, \"Principal stretches\")")
+                     f"{SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there "
+                     "(docs/sweeps.md, \"Principal stretches\")")
     if missing:
         lines.append(f"  missing ({', '.join(_label(d) for d in dims[1:]) or 'point'}):")
         lines += [f"    {k}: {', '.join(r for r in rest if r) or 'all'}"
