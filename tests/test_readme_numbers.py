@@ -85,6 +85,7 @@ RH30 = "docs/collapse/rh30_level4.nc"
 P110 = "docs/sweeps/phase/points/lam1_slenderness110.nc"
 RH50L5 = "docs/collapse/rh50_level5_partial.nc"
 RH50 = "docs/collapse/rh50_level4.nc"
+L01 = "docs/collapse/rh30_lam0.1_level5_partial.nc"
 
 #: (file, function of the open dataset giving the text the README quotes)
 CLAIMS = [
@@ -136,6 +137,13 @@ CLAIMS = [
                        if d.attrs["n_jumps"] == 1 else "more than one jump"),
     (RH50L5, lambda d: _level_pair(d, 0.06) + " at\n    ΔV/V₀ = 0.06, " + _level_pair(d, 0.09)
                        + " at 0.09"),
+    (L01, lambda d: f"{_at(d, 'stretch_min', 0.1):.4f} at ΔV/V₀ = 0.1 on level 5"),
+    (L01, lambda d: f"{_at(d, 'stretch_min', 0.3):.4f} at 0.30"),
+    (L01, lambda d: "Level 5 passes 1/√3 at ΔV/V₀ = "
+                    f"{float(d.dV_over_V0[np.argmax(d.stretch_min.values < 3**-0.5)]):.3f}"),
+    (L01, lambda d: f"(ΔV/V₀ = {float(d.jump_dV_over_V0[0]):.4f}, "
+                    f"{float(d.jump_pressure_before_over_pci[0]):.4f} p_ci on both),\n  down to "
+                    f"{float(d.jump_pressure_after_over_pci[0]):.4f} p_ci on level 5"),
     (P110, lambda d: ", ".join(f"{_scaled_energy(d, x):.3f}" for x in (0.06, 0.1, 0.3, 0.6))
                      + f", {_scaled_energy(d, 0.9):.3f} at the same volumes"),
 ]
