@@ -138,8 +138,9 @@ CLAIMS = [
     (RH50L5, lambda d: _level_pair(d, 0.06) + " at\n    ΔV/V₀ = 0.06, " + _level_pair(d, 0.09)
                        + " at 0.09"),
     (L01, lambda d: f"second jump, at ΔV/V₀ = {float(d.jump_dV_over_V0[1]):.4f}"),
-    (L01, lambda d: f"(smallest stretch {_at(d, 'stretch_min', float(d.jump_dV_over_V0[1]) - 1e-4):.3f}"
-                    f" before it, {_at(d, 'stretch_min', float(d.jump_dV_over_V0[1])):.3f} after)"),
+    (L01, lambda d: "(smallest stretch "
+                    f"{_at(d, 'stretch_min', float(d.jump_dV_over_V0[1]) - 1e-4):.3f} before it, "
+                    f"{_at(d, 'stretch_min', float(d.jump_dV_over_V0[1])):.3f} after)"),
     (L01, lambda d: f"stopped at ΔV/V₀ = {float(d.dV_over_V0[-1]):.4f} (stretch "
                     f"{float(d.stretch_min[-1]):.3f};"),
     (L01, lambda d: f"{_at(d, 'stretch_min', 0.1):.4f} at ΔV/V₀ = 0.1 on level 5"),

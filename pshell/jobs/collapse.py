@@ -392,6 +392,7 @@ def format_collapse(ds) -> str:
                  f"{a['min_gap_brute_over_h_all']:.3f} h")
     s_min = a.get("stretch_min_all", math.nan)
     if math.isfinite(s_min):
-        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}"
-                     + (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)" if s_min < SVK_SOFTENING_STRETCH else ""))
+        soft = (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
+                if s_min < SVK_SOFTENING_STRETCH else "")
+        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}{soft}")
     return "\n".join(lines)
