@@ -86,6 +86,7 @@ P110 = "docs/sweeps/phase/points/lam1_slenderness110.nc"
 RH50L5 = "docs/collapse/rh50_level5_partial.nc"
 RH50 = "docs/collapse/rh50_level4.nc"
 L01 = "docs/collapse/rh30_lam0.1_level5_partial.nc"
+RH50L6 = "docs/collapse/first_jump/rh50_level6.nc"
 
 #: (file, function of the open dataset giving the text the README quotes)
 CLAIMS = [
@@ -137,6 +138,14 @@ CLAIMS = [
                        if d.attrs["n_jumps"] == 1 else "more than one jump"),
     (RH50L5, lambda d: _level_pair(d, 0.06) + " at\n    ΔV/V₀ = 0.06, " + _level_pair(d, 0.09)
                        + " at 0.09"),
+    (RH50L5, lambda d: f"(level 5: {float(d.jump_pressure_before_over_pci[0]):.6f} → "
+                       f"{float(d.jump_pressure_after_over_pci[0]):.6f} p_ci;"),
+    (RH50L6, lambda d: f"level 6: {float(d.jump_pressure_before_over_pci[0]):.6f} → "
+                       f"{float(d.jump_pressure_after_over_pci[0]):.6f} p_ci); U after\n    the "
+                       f"jump {float(d.jump_energy_after[0]):.4e}".replace("e-0", "e-")),
+    (RH50L6, lambda d: f"the jump took {int(d.jump_factorizations[0])} factorisations (level 5: "
+                       f"106), the run {d.attrs['stats_factorizations']} factorisations and\n"
+                       f"    {d.attrs['wall_time_s']:,.0f} s"),
     (L01, lambda d: f"second jump, at ΔV/V₀ = {float(d.jump_dV_over_V0[1]):.4f}"),
     (L01, lambda d: "(smallest stretch "
                     f"{_at(d, 'stretch_min', float(d.jump_dV_over_V0[1]) - 1e-4):.3f} before it, "
