@@ -11,8 +11,10 @@ membrane force ``C s (s^2 - 1) / 2``, which is largest in magnitude at
 collapse to zero area at a finite energy (its normal is then undefined and the
 tangent singular).  Thin-shell buckling keeps the membrane strains small
 (order ``h/R`` away from the ridges), so a stretch far from 1 marks a state
-that the mesh no longer resolves — a fold sharper than its elements, which
-crumple instead of bending — rather than physics.  The collapse records
+outside the law's range: a fold sharper than the elements, which crumple
+instead of bending, or a strain concentration of the model itself (at the
+poles of a strongly orthotropic sphere, where the material axes are singular,
+refinement makes it worse: docs/sweeps.md, "Principal stretches").  The collapse records
 ``stretch_min`` and ``stretch_max`` per step (:mod:`pshell.jobs.collapse`).
 
 For the 2 x 2 symmetric pencil ``(a, A)`` with ``M = A^{-1} a``:
