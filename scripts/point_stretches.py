@@ -14,9 +14,9 @@ back into states serially).  The JSON records commit, date, machine and command.
 
 ``--write`` also adds ``stretch_min_final`` and ``stretch_max_final`` (with
 ``stretch_source``, this script's commit and date) to the point files that lack them, so
-that the merged sweep shows them for every finished point (a point run since 4f4d958
-has them from its own records).  The file is rewritten atomically; nothing else in it
-changes.
+that the merged sweep shows them for every finished point (a point run with the
+current code has both from its own records).  The attributes are added in place with
+netCDF4 (append mode), so nothing else in the file changes; one rank only.
 """
 
 from __future__ import annotations
@@ -54,15 +54,12 @@ def _reference_limit(model) -> np.ndarray:
 
 
 def _add_attrs(path: str, attrs: dict) -> None:
-    """Add global attributes to a netCDF file, rewriting it atomically."""
-    import xarray as xr
+    """Add global attributes to a netCDF file in place (nothing else is rewritten)."""
+    import netCDF4
 
-    from pshell.io import atomic_path
-
-    ds = xr.load_dataset(path)
-    ds.attrs.update(attrs)
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp)
+    with netCDF4.Dataset(path, "a") as nc:
+        for key, value in attrs.items():
+            nc.setncattr(key, value)
 
 
 def main() -> None:
@@ -82,6 +79,12 @@ def main() -> None:
     ap.add_argument("--write", action="store_true",
                     help="add the final state's stretches to point files that lack them")
     args = ap.parse_args()
+    from petsc4py import PETSc
+
+    if PETSc.COMM_WORLD.getSize() > 1:
+        # the limit map is inverted serially, and every rank would print and write
+        print("point_stretches.py runs on one rank", file=sys.stderr)
+        sys.exit(2)
     prov = provenance()
     results = []
     files = sorted(glob.glob(os.path.join(args.sweep_dir, "points", "*.nc"))

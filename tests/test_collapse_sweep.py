@@ -284,6 +284,9 @@ def test_figures_and_info_of_a_collapse_sweep(sweep, tmp_path, capsys):
     soft["stretch_min_final"][0, 0] = 0.3
     text = format_collapse_sweep(soft)
     assert " !0.300 " in text and "below 0.577: the membrane law softens" in text
+    # a sweep merged before the variable existed: the column shows "-"
+    old = format_collapse_sweep(soft.drop_vars("stretch_min_final"))
+    assert "!" not in old and len(old.splitlines()) == len(text.splitlines()) - 1
     soft_path = os.path.join(out, "soft.nc")    # beside sweep.nc: the point files resolve
     soft.to_netcdf(soft_path)
     for what in ("phase", "gallery"):

@@ -27,6 +27,23 @@ def test_stretches_of_known_metrics():
     assert SVK_SOFTENING_STRETCH == pytest.approx(3.0 ** -0.5)
 
 
+def test_stretches_are_the_generalised_eigenvalues():
+    """Random skewed reference metrics and deformations: s^2 are the eigenvalues of the
+    pencil (a, A), as scipy's generalised symmetric eigensolver gives them."""
+    from scipy.linalg import eigh
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        G = rng.standard_normal((3, 2))              # reference tangents
+        F = np.eye(3) + 0.4 * rng.standard_normal((3, 3))
+        g = F @ G
+        Am, am = G.T @ G, g.T @ g
+        want = np.sqrt(eigh(am, Am, eigvals_only=True))
+        got = principal_stretches([Am[0, 0], Am[1, 1], Am[0, 1]],
+                                  [am[0, 0], am[1, 1], am[0, 1]])
+        np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("a", [0.5, 1.7])
 def test_stretches_of_linear_maps_of_the_sphere(comm, a):

@@ -64,8 +64,20 @@ def principal_stretches(A: np.ndarray, a: np.ndarray) -> np.ndarray:
 
 
 def surface_metric(geo: np.ndarray) -> np.ndarray:
-    """Covariant metric ``[a_1.a_1, a_2.a_2, a_1.a_2]`` from limit-surface derivatives
-    ``geo`` (``(..., 6, 3)`` as :meth:`pshell.shell.patches.PatchTables.evaluate`)."""
+    """Covariant metric of a surface from its derivatives.
+
+    Parameters
+    ----------
+    geo : (..., 6, 3)
+        Position and derivatives at points, as
+        :meth:`pshell.shell.patches.PatchTables.evaluate` returns them (rows 1 and 2:
+        the tangents ``a_1``, ``a_2``; units of length).
+
+    Returns
+    -------
+    (..., 3)
+        ``[a_1.a_1, a_2.a_2, a_1.a_2]`` (length squared).
+    """
     a1, a2 = geo[..., 1, :], geo[..., 2, :]
     return np.stack([np.einsum("...i,...i", a1, a1), np.einsum("...i,...i", a2, a2),
                      np.einsum("...i,...i", a1, a2)], axis=-1)
@@ -81,6 +93,13 @@ def stretch_range(model, u_local: np.ndarray) -> tuple[float, float]:
         :class:`pshell.shell.model.ShellModel`.
     u_local
         Control-point displacements of this rank's local mesh, ``(n_local, 3)``.
+
+    Returns
+    -------
+    (float, float)
+        The smallest ``s_1`` and the largest ``s_2`` (dimensionless), the same on every
+        rank; ``(nan, nan)`` when any rank meets a non-finite stretch (a broken state:
+        a MIN over NaN would depend on the order of the ranks).
     """
     from mpi4py import MPI
 
@@ -88,7 +107,9 @@ def stretch_range(model, u_local: np.ndarray) -> tuple[float, float]:
 
     geo = model.tables.evaluate(model.local.points + u_local)
     s = principal_stretches(model.qd[:, :, QD_A:QD_A + 3], surface_metric(geo))
+    mpi = model.comm.tompi4py()
+    if not mpi.allreduce(bool(np.isfinite(s).all()), op=MPI.LAND):
+        return math.nan, math.nan
     lo = float(s[..., 0].min()) if s.size else math.inf
     hi = float(s[..., 1].max()) if s.size else -math.inf
-    mpi = model.comm.tompi4py()
     return mpi.allreduce(lo, op=MPI.MIN), mpi.allreduce(hi, op=MPI.MAX)

@@ -78,14 +78,17 @@ class _Recorder:
         return classify(self.X, x, self.tris, axis=self.cfg.shell.axis,
                         threshold=2.0 * self.h, min_area=math.pi * R * self.h)
 
-    def shape(self, w):
-        lim = limit_points(self.model, self.problem.asm.local_displacement(w))
+    def shape(self, w, u_local=None):
+        if u_local is None:
+            u_local = self.problem.asm.local_displacement(w)
+        lim = limit_points(self.model, u_local)
         return None if lim is None else lim[:, 0] + lim[:, 1]
 
     def record(self, point, mu, its, facts, jumped, t0, check_gap: bool) -> dict | None:
         obs = self.problem.observe(point, mu)
-        s_min, s_max = stretch_range(self.model, self.problem.asm.local_displacement(point))
-        x = self.shape(point)
+        u_local = self.problem.asm.local_displacement(point)
+        s_min, s_max = stretch_range(self.model, u_local)
+        x = self.shape(point, u_local)
         if self.X is None:
             return None
         m = self.morphology(x)
@@ -205,8 +208,9 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
             # the usual cause of such a failure at these levels: say it where it shows
             stop_message += (f"; the last stable state has a principal stretch of {s_min:.2g} "
                              f"(below {SVK_SOFTENING_STRETCH:.3f}, where the membrane law "
-                             "softens): an element has collapsed at a fold the mesh does not "
-                             "resolve; a finer mesh.level is needed")
+                             "softens): an element has collapsed, at a fold sharper than the "
+                             "mesh or a strain concentration of the model (docs/sweeps.md, "
+                             "\"Principal stretches\")")
         log.warning("collapse stopped: %s", stop_message)
     stats = dict(vars(driver.stats))
     wall = time.perf_counter() - t0
@@ -354,6 +358,7 @@ def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, fi
                  min_gap_brute_over_h_all=float(np.nanmin(ds.min_gap_brute_over_h.values)),
                  stretch_min_all=_nan_extreme(ds.stretch_min.values, np.nanmin),
                  stretch_min_final=float(rows[-1].get("stretch_min", math.nan)),
+                 stretch_max_final=float(rows[-1].get("stretch_max", math.nan)),
                  stretch_max_all=_nan_extreme(ds.stretch_max.values, np.nanmax),
                  contact_onset_dV_over_V0=float(x[np.argmax(ds.contact_area.values > 0)])
                  if (ds.contact_area.values > 0).any() else math.nan)

@@ -19,8 +19,10 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``first_jump_pressure_after_over_pci``  p/p_ci after it
 ``contact_onset_dV_over_V0``  first state with self-contact
 ``min_gap_brute_over_h_all``  smallest brute-force gap of the run / h
-``stretch_min_all``        smallest principal stretch of the run (NaN for points run
-                           before it was recorded; :mod:`pshell.analysis.strain`)
+``stretch_min_all``        smallest principal stretch over the steps that recorded it
+                           (NaN for points run before it was; a point resumed from an
+                           older checkpoint has it for its later steps only;
+                           :mod:`pshell.analysis.strain`)
 ``stretch_min_final``      smallest principal stretch of the final state (for points run
                            before, added from their final shape by
                            ``scripts/point_stretches.py --write``)
@@ -312,7 +314,8 @@ def format_collapse_sweep(ds) -> str:
              "first_jump_dV_over_V0", "p_c_over_pci", "stretch_min_final", "mesh_level",
              "wall_time_s")
     softened = False
-    v = {k: ds[k].values for k in names}
+    # a sweep merged before a variable existed shows "-" there
+    v = {k: ds[k].values if k in ds else np.full(ds.status.shape, np.nan) for k in names}
     missing: dict[str, list[str]] = {}
     for idx in np.ndindex(*ds.status.shape):
         st = int(v["status"][idx])
