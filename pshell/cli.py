@@ -709,6 +709,10 @@ def cmd_info(args) -> int:
         from pshell.jobs.collapse import format_collapse
 
         _say(format_collapse(ds))
+    elif ds.attrs.get("partial") == 1 and "dV_over_V0" in ds:
+        from pshell.jobs.collapse import format_partial
+
+        _say(format_partial(ds))
     elif "n_negative" in ds and "step" in ds.dims:
         from pshell.jobs.run import format_run
 

@@ -2,6 +2,7 @@
 volume-controlled fold, energy never rising at a jump, dataset contents,
 kill-and-resume equal to an uninterrupted run, config errors."""
 
+import json
 import os
 import random
 import signal
@@ -190,6 +191,34 @@ def test_a_failed_collapse_says_when_an_element_has_collapsed(tmp_path, monkeypa
     assert msg.startswith("the descent at mu = 1 did not reach a stable state")
     assert ("an element has collapsed" in msg) == squash, msg
     assert ds.attrs["finished"] == 0
+
+
+def test_info_of_a_checkpoint_summary(tmp_path, capsys):
+    """``pshell info`` of the records of a collapse checkpoint (scripts/checkpoint_summary.py)
+    prints their summary instead of failing on the missing run attributes."""
+    from pshell.cli import main
+
+    out = str(tmp_path / "c.nc")
+    cfg = build_config(SMALL)
+    run_collapse(cfg, PETSc.COMM_WORLD, out)
+    ckpt = str(tmp_path / "c.ckpt.npz")
+    part = str(tmp_path / "part.nc")
+    done = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "checkpoint_summary.py"),
+                           ckpt, part, "--commit", "abc1234", "--command", "test"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    capsys.readouterr()
+    assert main(["info", part]) == 0
+    text = capsys.readouterr().out
+    with np.load(ckpt) as z:
+        meta = json.loads(str(z["meta"]))
+    rows = meta["rows"]
+    assert text.startswith("partial collapse records of c.ckpt.npz (checkpoint of ")
+    assert f"code abc1234, {PETSc.COMM_WORLD.getSize()} rank(s))" in text
+    assert (f"{len(rows) - 1} volume steps to dV/V0 = {rows[-1]['dV_over_V0']:.4f}, "
+            f"{len(meta['jumps'])} jumps, {meta['stats']['factorizations']} factorisations"
+            in text)
+    assert f"smallest principal stretch {min(r['stretch_min'] for r in rows):.3f}" in text
 
 
 @pytest.mark.parametrize("key,value,msg", [

@@ -373,6 +373,30 @@ def _nan_extreme(v: np.ndarray, f) -> float:
     return float(f(v)) if np.isfinite(v).any() else math.nan
 
 
+def format_partial(ds) -> str:
+    """Human summary of the records of a collapse checkpoint
+    (``scripts/checkpoint_summary.py``: a run still going, or stopped)."""
+    a = ds.attrs
+    x = ds.dV_over_V0.values
+    lines = [f"partial collapse records of {a.get('source', '?')} (checkpoint of "
+             f"{a.get('checkpoint_date_utc', '?')}, code {a.get('git_commit', '?')}, "
+             f"{a.get('mpi_ranks', '?')} rank(s))",
+             f"  {len(x) - 1} volume steps to dV/V0 = {float(x[-1]):.4f}, "
+             f"{a.get('n_jumps', ds.sizes.get('jump', 0))} jumps, "
+             f"{a.get('stats_factorizations', '?')} factorisations"]
+    if "jump_dV_over_V0" in ds:
+        for k in range(ds.sizes.get("jump", 0)):
+            lines.append(f"  jump at dV/V0 = {float(ds.jump_dV_over_V0[k]):.6f}: p/p_ci "
+                         f"{float(ds.jump_pressure_before_over_pci[k]):.5f} -> "
+                         f"{float(ds.jump_pressure_after_over_pci[k]):.5f}")
+    if "stretch_min" in ds and np.isfinite(ds.stretch_min.values).any():
+        lo = float(np.nanmin(ds.stretch_min.values))
+        soft = (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
+                if lo < SVK_SOFTENING_STRETCH else "")
+        lines.append(f"  smallest principal stretch {lo:.3f}{soft}")
+    return "\n".join(lines)
+
+
 def format_collapse(ds) -> str:
     """Human summary of a collapse Dataset."""
     a = ds.attrs
