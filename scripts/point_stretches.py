@@ -44,15 +44,6 @@ def _model(config: str, lam: float, slenderness: float, level: int):
     return model, CollapseProblem(model, cfg.collapse.contact)
 
 
-def _reference_limit(model) -> np.ndarray:
-    """Limit positions of the reference surface in the original vertex order."""
-    loc = model.local
-    own = loc.owned_vertices
-    out = np.empty((loc.n_vertices_global, 3))
-    out[loc.vertex_gid[own]] = model.limit_rows.tocsr() @ loc.points[own]
-    return out
-
-
 def _add_attrs(path: str, attrs: dict) -> None:
     """Add global attributes to a netCDF file in place (nothing else is rewritten)."""
     import netCDF4
@@ -70,6 +61,7 @@ def main() -> None:
 
     from pshell.analysis.strain import SVK_SOFTENING_STRETCH, stretch_range
     from pshell.io import atomic_path, provenance
+    from pshell.shell.model import limit_points
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep_dir")
@@ -103,7 +95,9 @@ def main() -> None:
                     continue
                 level = int(ds.attrs["mesh_level"])
                 model, prob = _model(args.config, lam, rh, level)
-                disp = ds["final_points"].values - _reference_limit(model)
+                # limit positions of the reference surface, original vertex order
+                ref = limit_points(model, np.zeros_like(model.local.points))[:, 0]
+                disp = ds["final_points"].values - ref
                 dv = float(ds["dV_over_V0"].values[-1])
                 states[f"final, dV/V0 = {dv:.4f}"] = prob.state_from_limit(disp)
                 has = "stretch_min_final" in ds.attrs

@@ -32,6 +32,14 @@ import numpy as np
 SVK_SOFTENING_STRETCH = 1.0 / math.sqrt(3.0)
 
 
+def softening_note(s_min: float) -> str:
+    """`` (below 0.577: the membrane law softens there)`` when ``s_min`` is below
+    :data:`SVK_SOFTENING_STRETCH`, else an empty string (for summaries)."""
+    if s_min < SVK_SOFTENING_STRETCH:
+        return f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
+    return ""
+
+
 def principal_stretches(A: np.ndarray, a: np.ndarray) -> np.ndarray:
     """Principal stretches from reference and current metrics.
 

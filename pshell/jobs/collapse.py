@@ -34,7 +34,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from continuation.stable_path import JumpRecord, PathError, StablePath
-from pshell.analysis.strain import SVK_SOFTENING_STRETCH, stretch_range
+from pshell.analysis.strain import SVK_SOFTENING_STRETCH, softening_note, stretch_range
 from pshell.config import RunConfig
 from pshell.io import total_wall_time
 from pshell.jobs import checkpoint
@@ -385,16 +385,22 @@ def format_partial(ds) -> str:
              f"{a.get('n_jumps', ds.sizes.get('jump', 0))} jumps, "
              f"{a.get('stats_factorizations', '?')} factorisations"]
     if "jump_dV_over_V0" in ds:
-        for k in range(ds.sizes.get("jump", 0)):
-            lines.append(f"  jump at dV/V0 = {float(ds.jump_dV_over_V0[k]):.6f}: p/p_ci "
-                         f"{float(ds.jump_pressure_before_over_pci[k]):.5f} -> "
-                         f"{float(ds.jump_pressure_after_over_pci[k]):.5f}")
-    if "stretch_min" in ds and np.isfinite(ds.stretch_min.values).any():
-        lo = float(np.nanmin(ds.stretch_min.values))
-        soft = (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
-                if lo < SVK_SOFTENING_STRETCH else "")
-        lines.append(f"  smallest principal stretch {lo:.3f}{soft}")
+        lines += _jump_lines(ds)
+    lo = _nan_extreme(ds.stretch_min.values, np.nanmin) if "stretch_min" in ds else math.nan
+    if math.isfinite(lo):
+        lines.append(f"  smallest principal stretch {lo:.3f}{softening_note(lo)}")
     return "\n".join(lines)
+
+
+def _jump_lines(ds) -> list[str]:
+    """One line per jump of a collapse Dataset (pressures, indentations, energies)."""
+    return [f"  jump at dV/V0 = {float(ds.jump_dV_over_V0[k]):.6f}: p/p_ci "
+            f"{float(ds.jump_pressure_before_over_pci[k]):.5f} -> "
+            f"{float(ds.jump_pressure_after_over_pci[k]):.5f}, indentations "
+            f"{int(ds.jump_n_indentations_before[k])} -> "
+            f"{int(ds.jump_n_indentations_after[k])}, energy "
+            f"{float(ds.jump_energy_before[k]):.4e} -> "
+            f"{float(ds.jump_energy_after[k]):.4e}" for k in range(ds.sizes.get("jump", 0))]
 
 
 def format_collapse(ds) -> str:
@@ -407,21 +413,13 @@ def format_collapse(ds) -> str:
              f"{a['stats_newton_iterations']} Newton iterations, "
              f"{a['stats_factorizations']} factorisations, "
              f"{max(a['wall_time_s'], total_wall_time(ds.wall_s.values)):.1f} s"]
-    for k in range(ds.sizes.get("jump", 0)):
-        lines.append(f"  jump at dV/V0 = {float(ds.jump_dV_over_V0[k]):.6f}: p/p_ci "
-                     f"{float(ds.jump_pressure_before_over_pci[k]):.5f} -> "
-                     f"{float(ds.jump_pressure_after_over_pci[k]):.5f}, indentations "
-                     f"{int(ds.jump_n_indentations_before[k])} -> "
-                     f"{int(ds.jump_n_indentations_after[k])}, energy "
-                     f"{float(ds.jump_energy_before[k]):.4e} -> "
-                     f"{float(ds.jump_energy_after[k]):.4e}")
+    lines += _jump_lines(ds)
     lines.append(f"  final: phase {a['final_phase']}, {a['final_n_indentations']} indentation(s), "
                  f"N = {a['final_ridge_corners']}; beta = {a.get('energy_beta', math.nan):.3f} "
                  f"+- {a.get('energy_beta_stderr', math.nan):.3f}; smallest gap "
                  f"{a['min_gap_brute_over_h_all']:.3f} h")
     s_min = a.get("stretch_min_all", math.nan)
     if math.isfinite(s_min):
-        soft = (f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
-                if s_min < SVK_SOFTENING_STRETCH else "")
-        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}{soft}")
+        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}"
+                     f"{softening_note(s_min)}")
     return "\n".join(lines)
