@@ -77,6 +77,8 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    default="meridional", help="modulus held at E as lam varies")
     g.add_argument("--polar-axis", type=float, nargs=3, default=(0.0, 0.0, 1.0),
                    metavar=("X", "Y", "Z"))
+    g.add_argument("--polar-cap", type=float, default=0.0, metavar="DEG",
+                   help="half-angle of isotropic caps at the poles (0: none, the study)")
     g = p.add_argument_group("mesh")
     g.add_argument("--mesh", choices=("icosphere", "sphere", "spheroid", "file"),
                    default="icosphere")
@@ -306,7 +308,7 @@ def _model_options(args, rule: str):
 
     shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
                          poisson_rule=rule, fixed_modulus=args.fixed_modulus,
-                         polar_axis=tuple(args.polar_axis))
+                         polar_axis=tuple(args.polar_axis), polar_cap=args.polar_cap)
     mesh = MeshOptions(kind=args.mesh, level=args.level, size=args.mesh_size,
                        axes=tuple(args.axes), path=args.mesh_file, quadrature=args.quadrature)
     return shell, mesh, ImperfectionOptions(sigma=args.sigma, seed=args.seed)

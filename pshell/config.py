@@ -10,6 +10,8 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                                              "auto" (follows load.control)
                      fixed_modulus = "meridional"   or "zonal", "geometric-mean"
                      polar_axis = [0, 0, 1]  axis of the orthotropy frame
+                     polar_cap = 0.0         half-angle (degrees, 0..30) of isotropic
+                                             caps at its poles (0: none, the study)
     [mesh]           kind = "icosphere"      or "sphere", "spheroid", "file"
                      level = 4               icosphere level 0..7
                      size = 0.1              gmsh target size (sphere, spheroid)
@@ -109,7 +111,8 @@ CONT_DEFAULTS = {"max_steps": 60, "max_events": 1, "ds": 0.05, "ds_min": 1e-5,
 
 SCHEMA: dict[str, dict[str, object]] = {
     "shell": {"slenderness": 50.0, "lam": 1.0, "nu": 0.3, "poisson_rule": "auto",
-              "fixed_modulus": "meridional", "polar_axis": [0.0, 0.0, 1.0]},
+              "fixed_modulus": "meridional", "polar_axis": [0.0, 0.0, 1.0],
+              "polar_cap": 0.0},
     "mesh": {"kind": "icosphere", "level": 4, "size": 0.1, "axes": [1.0, 1.0], "path": "",
              "quadrature": 3},
     "imperfection": {"sigma": 0.0, "seed": 0},
@@ -140,7 +143,7 @@ UNHASHED = {("continuation", "checkpoint_interval")}
 #: result is recorded by its provenance, not by the hash)
 LATER_KEYS = {("continuation", "eig_step_factor"): 2.0,
               ("collapse", "corrector"): "chord", ("collapse", "krylov_max_it"): 30,
-              ("collapse", "predictor"): "secant"}
+              ("collapse", "predictor"): "secant", ("shell", "polar_cap"): 0.0}
 
 SHAPES = ("events", "all", "none")
 #: documented ranges of the shell (module docstring): R/h and the degree of orthotropy
@@ -295,7 +298,7 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
                          f"got {s['poisson_rule']!r}")
     shell = ShellOptions(slenderness=s["slenderness"], lam=s["lam"], nu=s["nu"],
                          poisson_rule=rule, fixed_modulus=s["fixed_modulus"],
-                         polar_axis=tuple(s["polar_axis"]))
+                         polar_axis=tuple(s["polar_axis"]), polar_cap=s["polar_cap"])
     path = m["path"]
     if path and not os.path.isabs(path):
         path = os.path.join(base_dir, path)

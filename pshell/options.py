@@ -35,6 +35,9 @@ PETSC_DEFAULTS: dict[str, dict[str, str]] = {
     },
 }
 
+#: largest half-angle of the isotropic polar caps (degrees): the orthotropic shell then
+#: keeps the belt within 30 degrees of the equator
+MAX_POLAR_CAP = 30.0
 MESH_KINDS = ("icosphere", "sphere", "spheroid", "file")
 
 
@@ -53,7 +56,9 @@ class ShellOptions:
     """Shell geometry and material.
 
     ``slenderness`` is R/h with R = 1 (the target's mean radius for
-    spheroids); ``polar_axis`` is the axis of the orthotropy frame.
+    spheroids); ``polar_axis`` is the axis of the orthotropy frame;
+    ``polar_cap`` (degrees, in [0, 30]; 0: none, as in the study) the half-angle of
+    the isotropic caps at its poles (:mod:`pshell.shell.material`).
     """
 
     slenderness: float = 50.0
@@ -63,6 +68,7 @@ class ShellOptions:
     poisson_rule: str = "pressure"
     fixed_modulus: str = "meridional"
     polar_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    polar_cap: float = 0.0
     material: Material = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -73,6 +79,12 @@ class ShellOptions:
         ax = np.asarray(self.polar_axis, dtype=float)
         if ax.shape != (3,) or not np.isfinite(ax).all() or np.linalg.norm(ax) == 0:
             raise InputError(f"polar_axis must be a non-zero 3-vector, got {self.polar_axis!r}")
+        cap = self.polar_cap
+        if (not isinstance(cap, int | float) or isinstance(cap, bool) or not math.isfinite(cap)
+                or not 0.0 <= cap <= MAX_POLAR_CAP):
+            raise InputError(f"shell.polar_cap (half-angle of the isotropic polar caps, "
+                             f"degrees) must be in [0, {MAX_POLAR_CAP:g}], got {cap!r}")
+        object.__setattr__(self, "polar_cap", float(cap))
 
     @property
     def thickness(self) -> float:

@@ -72,3 +72,53 @@ def test_voigt_transform_matches_tensor_rotation(seed):
     loc = t @ E @ t.T
     T = voigt_transform(A1, A2, em, ez)
     assert np.allclose(T @ eps_cov, [loc[0, 0], loc[1, 1], 2 * loc[0, 1]])
+
+
+def _global_qd(model):
+    """Quadrature data and reference quadrature points of all cells, by global cell
+    id (the partition differs from build to build)."""
+    from mpi4py import MPI
+
+    mpi = MPI.COMM_WORLD
+    owned = np.nonzero(model.local.owned_cells)[0]
+    xq = model.tables.evaluate(model.local.points)[:, :, 0]
+    parts = mpi.allgather((model.local.cell_gid[owned], model.qd, xq))
+    gid = np.concatenate([p[0] for p in parts])
+    order = np.argsort(gid)
+    return (np.concatenate([p[1] for p in parts])[order],
+            np.concatenate([p[2] for p in parts])[order])
+
+
+@pytest.mark.mpi
+def test_polar_caps_change_the_stiffness_only_near_the_poles():
+    from pshell.shell.kernels import QD_CM
+    from tests.helpers import make_model
+
+    plain, xq = _global_qd(make_model(level=2, lam=0.1, poisson_rule="volume"))
+    capped, xq_c = _global_qd(make_model(level=2, lam=0.1, poisson_rule="volume",
+                                         polar_cap=15.0))
+    assert np.allclose(xq, xq_c, rtol=0.0, atol=1e-14)
+    # isotropic already: the cap changes nothing but rounding
+    assert np.allclose(_global_qd(make_model(level=2, lam=1.0, poisson_rule="volume",
+                                             polar_cap=15.0))[0],
+                       _global_qd(make_model(level=2, lam=1.0, poisson_rule="volume"))[0],
+                       rtol=1e-14, atol=1e-17)
+    theta = np.degrees(np.arccos(np.abs(xq[..., 2]) / np.linalg.norm(xq, axis=-1)))
+    far, near = theta >= 30.0, theta <= 15.0
+    assert far.any() and near.any()
+    assert np.array_equal(capped[far], plain[far])
+    # in the cap the membrane stiffness is isotropic: its (e_m, e_z) diagonal is the
+    # geometric mean of the orthotropic one, so Cm differs wherever the frame matters
+    cm_c, cm_p = capped[near][:, QD_CM:QD_CM + 9], plain[near][:, QD_CM:QD_CM + 9]
+    assert np.abs(cm_c - cm_p).max() > 0.1 * np.abs(cm_p).max()
+
+
+def test_isotropic_cap_stiffness_does_not_depend_on_the_frame():
+    from pshell.shell.material import Material
+
+    Qi = Material(lam=0.1, poisson_rule="volume").Q_isotropic
+    for angle in (0.3, 0.7, 2.0):
+        c, s = np.cos(angle), np.sin(angle)
+        T = np.array([[c * c, s * s, c * s], [s * s, c * c, -c * s],
+                      [-2 * c * s, 2 * c * s, c * c - s * s]])
+        assert np.allclose(T.T @ Qi @ T, Qi, rtol=1e-13, atol=1e-14)

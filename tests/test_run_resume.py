@@ -233,3 +233,17 @@ def test_foreign_checkpoint_is_refused_on_every_rank(tmp_path_factory):
     with pytest.raises(InputError, match="another configuration"):
         run_continuation(build_config(_table()), PETSc.COMM_WORLD, checkpoint=path,
                          resume=True)
+
+
+def test_polar_cap_is_validated_and_hashed_only_when_set():
+    from pshell.config import hashed_table
+
+    cfg = build_config({})
+    assert cfg.table["shell"]["polar_cap"] == 0.0 and cfg.shell.polar_cap == 0.0
+    assert "polar_cap" not in hashed_table(cfg.table)["shell"]
+    capped = build_config({"shell": {"polar_cap": 10}})
+    assert capped.shell.polar_cap == 10.0
+    assert checkpoint.config_hash(capped) != checkpoint.config_hash(cfg)
+    for bad in (-1.0, 31.0, float("nan")):
+        with pytest.raises(InputError, match=r"shell.polar_cap .* must be in \[0, 30\]"):
+            build_config({"shell": {"polar_cap": bad}})

@@ -148,8 +148,10 @@ def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
     ----------
     X : (n, 3)
         Reference control points.
-    Q : (3, 3)
-        Plane-stress stiffness in the (e_m, e_z) frame.
+    Q : (3, 3) or callable
+        Plane-stress stiffness in the (e_m, e_z) frame, or a function of the
+        reference quadrature points (ne, nq, 3) that returns it per point
+        (:meth:`pshell.shell.material.Material.stiffness_field`).
     thickness
         Shell thickness ``h``.
     factor : (ne,)
@@ -174,7 +176,8 @@ def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
     N = cr / j0[..., None]
     em, ez = material_frames(xq, N, np.asarray(axis, dtype=float))
     T = voigt_transform(A1, A2, em, ez)
-    TQT = np.einsum("...ia,ij,...jb->...ab", T, Q, T)
+    Qq = Q(xq) if callable(Q) else Q
+    TQT = np.einsum("...ia,...ij,...jb->...ab", T, Qq, T)
     scale = (tables.weights[None, :] * j0) * np.asarray(factor)[:, None]
     ne, nq = j0.shape
     qd = np.empty((ne, nq, QD_SIZE))

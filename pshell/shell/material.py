@@ -13,6 +13,23 @@ In the local orthonormal frame (e_m, e_z) and Voigt notation
     Q = [[E_m / d, nu_zm E_m / d, 0], [nu_zm E_m / d, E_z / d, 0], [0, 0, G]]
 
 with ``d = 1 - nu_zm nu_mz``.  Units: moduli in units of ``E``.
+
+Isotropic polar caps (an option; the study has none).  The frame (e_m, e_z)
+is singular at the poles, where all the stiff meridians of ``lam < 1`` meet:
+for a polar-orthotropic plate whose softer modulus runs along the circles the
+stresses at the centre grow without bound (Lekhnitskii), and the collapse of
+``lam = 0.1`` concentrates its strain at a pole tip as far as the mesh allows
+(docs/sweeps.md, "Principal stretches").  A cap of half-angle ``theta_c``
+replaces the material around each pole by the isotropic one of the same
+geometric-mean modulus ``E_g = sqrt(E_m E_z)`` and Poisson ratio
+``nu_eff = sqrt(nu_zm nu_mz)`` (:attr:`Material.Q_isotropic`): it has the
+same ``d``, the same off-diagonal ``nu_zm E_m / d = nu_eff E_g / d`` and the
+same Huber shear modulus, so only the two diagonal moduli change.  With
+``theta`` the angle to the nearer pole the stiffness is
+``Q(theta) = w Q + (1 - w) Q_isotropic`` with the smooth step
+``w = 3 t^2 - 2 t^3``, ``t = clip(theta / theta_c - 1, 0, 1)``: isotropic up
+to ``theta_c``, orthotropic beyond ``2 theta_c`` (:func:`cap_weight`).  A
+convex combination of positive definite matrices, it stays positive definite.
 """
 
 from __future__ import annotations
@@ -126,6 +143,28 @@ class Material:
         return np.array([[self.E_m / d, q12, 0.0], [q12, self.E_z / d, 0.0],
                          [0.0, 0.0, self.G]])
 
+    @property
+    def Q_isotropic(self) -> np.ndarray:
+        """Isotropic stiffness (3, 3) of modulus ``sqrt(E_m E_z)`` and Poisson ratio
+        ``nu_eff``: the material of an isotropic polar cap (module docstring)."""
+        d = 1.0 - self.nu_zm * self.nu_mz
+        e_g = math.sqrt(self.E_m * self.E_z)
+        return np.array([[e_g / d, self.nu_eff * e_g / d, 0.0],
+                         [self.nu_eff * e_g / d, e_g / d, 0.0], [0.0, 0.0, self.G]])
+
+    def stiffness_field(self, points: np.ndarray, axis: np.ndarray,
+                        polar_cap: float) -> np.ndarray:
+        """Plane-stress stiffness at reference ``points`` (..., 3): (3, 3) without
+        caps (``polar_cap == 0``), else (..., 3, 3) blended towards
+        :attr:`Q_isotropic` near the poles of ``axis`` (``polar_cap`` in degrees)."""
+        if polar_cap == 0.0:
+            return self.Q
+        x = np.asarray(points, dtype=float)
+        cos = np.abs(x @ np.asarray(axis, dtype=float)) / np.linalg.norm(x, axis=-1)
+        theta = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+        w = cap_weight(theta, polar_cap)[..., None, None]
+        return w * self.Q + (1.0 - w) * self.Q_isotropic
+
     def p_classical(self, slenderness: float) -> float:
         """Isotropic classical pressure ``p_ci = 2 E h^2 / (R^2 sqrt(3 (1 - nu^2)))``.
 
@@ -146,6 +185,14 @@ class Material:
         """
         return 2.0 * math.sqrt(self.E_m * self.E_z) / (
             slenderness**2 * math.sqrt(3.0 * (1.0 - self.nu_zm * self.nu_mz)))
+
+
+def cap_weight(theta: np.ndarray, polar_cap: float) -> np.ndarray:
+    """Weight of the orthotropic stiffness at angle ``theta`` (degrees) from the
+    nearer pole: 0 up to ``polar_cap``, 1 from ``2 polar_cap`` on, the C1 step
+    ``3 t^2 - 2 t^3`` between (``t = theta / polar_cap - 1``)."""
+    t = np.clip(np.asarray(theta, dtype=float) / polar_cap - 1.0, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
 
 
 def validate_slenderness(slenderness: float) -> float:

@@ -111,8 +111,10 @@ def build_model(shell: ShellOptions, mesh_options: MeshOptions,
                            quadrature=mesh_options.quadrature, nmax=nmax,
                            valence_list=valence_list)
     factors = imperfection.factors(local.cell_gid[owned], local.n_cells_global)
-    qd = quadrature_data(local.points, tables, shell.material.Q, shell.thickness, factors,
-                         shell.axis)
+    def stiffness(xq):
+        return shell.material.stiffness_field(xq, shell.axis, shell.polar_cap)
+
+    qd = quadrature_data(local.points, tables, stiffness, shell.thickness, factors, shell.axis)
     model = ShellModel(shell=shell, mesh_options=mesh_options, imperfection=imperfection,
                        target=target, local=local, tables=tables, qd=qd, fit_error=fit_err,
                        global_mesh=gm if mpi.rank == 0 else None, reference_volume=0.0,
