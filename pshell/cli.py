@@ -79,6 +79,8 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    metavar=("X", "Y", "Z"))
     g.add_argument("--polar-cap", type=float, default=0.0, metavar="DEG",
                    help="half-angle of isotropic caps at the poles (0: none, the study)")
+    g.add_argument("--area-barrier", type=float, default=0.0, metavar="J0",
+                   help="area ratio below which the membrane law gets a barrier (0: none)")
     g = p.add_argument_group("mesh")
     g.add_argument("--mesh", choices=("icosphere", "sphere", "spheroid", "file"),
                    default="icosphere")
@@ -308,7 +310,8 @@ def _model_options(args, rule: str):
 
     shell = ShellOptions(slenderness=args.slenderness, lam=args.lam, nu=args.nu,
                          poisson_rule=rule, fixed_modulus=args.fixed_modulus,
-                         polar_axis=tuple(args.polar_axis), polar_cap=args.polar_cap)
+                         polar_axis=tuple(args.polar_axis), polar_cap=args.polar_cap,
+                         area_barrier=args.area_barrier)
     mesh = MeshOptions(kind=args.mesh, level=args.level, size=args.mesh_size,
                        axes=tuple(args.axes), path=args.mesh_file, quadrature=args.quadrature)
     return shell, mesh, ImperfectionOptions(sigma=args.sigma, seed=args.seed)

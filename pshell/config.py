@@ -12,6 +12,8 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      polar_axis = [0, 0, 1]  axis of the orthotropy frame
                      polar_cap = 0.0         half-angle (degrees, 0..30) of isotropic
                                              caps at its poles (0: none, the study)
+                     area_barrier = 0.0      area ratio J0 (0..0.95) below which the
+                                             membrane law gets a barrier (0: none)
     [mesh]           kind = "icosphere"      or "sphere", "spheroid", "file"
                      level = 4               icosphere level 0..7
                      size = 0.1              gmsh target size (sphere, spheroid)
@@ -112,7 +114,7 @@ CONT_DEFAULTS = {"max_steps": 60, "max_events": 1, "ds": 0.05, "ds_min": 1e-5,
 SCHEMA: dict[str, dict[str, object]] = {
     "shell": {"slenderness": 50.0, "lam": 1.0, "nu": 0.3, "poisson_rule": "auto",
               "fixed_modulus": "meridional", "polar_axis": [0.0, 0.0, 1.0],
-              "polar_cap": 0.0},
+              "polar_cap": 0.0, "area_barrier": 0.0},
     "mesh": {"kind": "icosphere", "level": 4, "size": 0.1, "axes": [1.0, 1.0], "path": "",
              "quadrature": 3},
     "imperfection": {"sigma": 0.0, "seed": 0},
@@ -143,7 +145,8 @@ UNHASHED = {("continuation", "checkpoint_interval")}
 #: result is recorded by its provenance, not by the hash)
 LATER_KEYS = {("continuation", "eig_step_factor"): 2.0,
               ("collapse", "corrector"): "chord", ("collapse", "krylov_max_it"): 30,
-              ("collapse", "predictor"): "secant", ("shell", "polar_cap"): 0.0}
+              ("collapse", "predictor"): "secant", ("shell", "polar_cap"): 0.0,
+              ("shell", "area_barrier"): 0.0}
 
 SHAPES = ("events", "all", "none")
 #: documented ranges of the shell (module docstring): R/h and the degree of orthotropy
@@ -298,7 +301,8 @@ def build_config(table: dict, overrides=(), base_dir: str = ".") -> RunConfig:
                          f"got {s['poisson_rule']!r}")
     shell = ShellOptions(slenderness=s["slenderness"], lam=s["lam"], nu=s["nu"],
                          poisson_rule=rule, fixed_modulus=s["fixed_modulus"],
-                         polar_axis=tuple(s["polar_axis"]), polar_cap=s["polar_cap"])
+                         polar_axis=tuple(s["polar_axis"]), polar_cap=s["polar_cap"],
+                         area_barrier=s["area_barrier"])
     path = m["path"]
     if path and not os.path.isabs(path):
         path = os.path.join(base_dir, path)

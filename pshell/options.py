@@ -38,6 +38,9 @@ PETSC_DEFAULTS: dict[str, dict[str, str]] = {
 #: largest half-angle of the isotropic polar caps (degrees): the orthotropic shell then
 #: keeps the belt within 30 degrees of the equator
 MAX_POLAR_CAP = 30.0
+#: largest onset of the area barrier: at J0 near 1 it would act on the small strains of
+#: buckling itself
+MAX_AREA_BARRIER = 0.95
 MESH_KINDS = ("icosphere", "sphere", "spheroid", "file")
 
 
@@ -58,7 +61,11 @@ class ShellOptions:
     ``slenderness`` is R/h with R = 1 (the target's mean radius for
     spheroids); ``polar_axis`` is the axis of the orthotropy frame;
     ``polar_cap`` (degrees, in [0, 30]; 0: none, as in the study) the half-angle of
-    the isotropic caps at its poles (:mod:`pshell.shell.material`).
+    the isotropic caps at its poles (:mod:`pshell.shell.material`);
+    ``area_barrier`` the area ratio ``J0`` in [0, 0.95] below which the membrane
+    energy gets the barrier ``c (ln(J0/J))^3``, ``c = min(E_m, E_z) h`` per unit
+    reference area (0: none, the plain Saint Venant–Kirchhoff law of the study;
+    :mod:`pshell.shell.kernels`).
     """
 
     slenderness: float = 50.0
@@ -69,6 +76,7 @@ class ShellOptions:
     fixed_modulus: str = "meridional"
     polar_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
     polar_cap: float = 0.0
+    area_barrier: float = 0.0
     material: Material = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -85,6 +93,13 @@ class ShellOptions:
             raise InputError(f"shell.polar_cap (half-angle of the isotropic polar caps, "
                              f"degrees) must be in [0, {MAX_POLAR_CAP:g}], got {cap!r}")
         object.__setattr__(self, "polar_cap", float(cap))
+        j0 = self.area_barrier
+        if (not isinstance(j0, int | float) or isinstance(j0, bool) or not math.isfinite(j0)
+                or not 0.0 <= j0 <= MAX_AREA_BARRIER):
+            raise InputError(f"shell.area_barrier (area ratio below which the membrane law "
+                             f"gets a barrier; 0: none) must be in [0, {MAX_AREA_BARRIER:g}], "
+                             f"got {j0!r}")
+        object.__setattr__(self, "area_barrier", float(j0))
 
     @property
     def thickness(self) -> float:

@@ -28,11 +28,14 @@ declare -A SET=(
   [rh30_lam0.1_level5]="--set mesh.level=5 --set shell.slenderness=30 --set shell.lam=0.1"
   [rh30_lam0.1_cap10_level4]="--set mesh.level=4 --set shell.slenderness=30 --set shell.lam=0.1 --set shell.polar_cap=10"
   [rh30_lam0.1_cap10_level5]="--set mesh.level=5 --set shell.slenderness=30 --set shell.lam=0.1 --set shell.polar_cap=10"
+  [rh30_lam0.1_cap10_J0.8_level4]="--set mesh.level=4 --set shell.slenderness=30 --set shell.lam=0.1 --set shell.polar_cap=10 --set shell.area_barrier=0.8"
+  [rh30_lam0.1_cap10_J0.8_level5]="--set mesh.level=5 --set shell.slenderness=30 --set shell.lam=0.1 --set shell.polar_cap=10 --set shell.area_barrier=0.8"
 )
 ORDER=(rh50_level4 rh30_level4 rh110_level4 rh90_lam0.25_level4 rh90_lam4_level4 rh70_level4
        rh30_lam0.1_level4 rh30_lam4_level4 rh70_lam0.1_level4 rh70_lam4_level4
        rh110_lam0.1_level4 rh110_lam4_level4 rh50_level5 rh110_level5 rh30_lam0.1_level5
-       rh30_lam0.1_cap10_level4 rh30_lam0.1_cap10_level5)
+       rh30_lam0.1_cap10_level4 rh30_lam0.1_cap10_level5 rh30_lam0.1_cap10_J0.8_level4
+       rh30_lam0.1_cap10_J0.8_level5)
 for run in "${@:-${ORDER[@]}}"; do
   out=docs/collapse/$run.nc
   [ -f "$out" ] && continue

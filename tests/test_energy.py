@@ -193,3 +193,71 @@ def test_rigid_rotation_invariance(ortho_model, rng):
     # the reference state has zero energy
     um0, ub0, v0, *_ = _local_terms(m, np.zeros_like(X))
     assert abs(um0) < 1e-28 and abs(ub0) < 1e-28
+
+
+@pytest.fixture(scope="module")
+def barrier_model():
+    return make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=0.1, sigma=0.1, seed=3,
+                      area_barrier=0.9)
+
+
+@pytest.mark.parametrize("shrink", [0.0, 0.35])
+def test_taylor_area_barrier(barrier_model, rng, shrink):
+    """The membrane energy with the area barrier: gradient and Hessian by Taylor
+    remainders, on a sphere shrunk to 0.65 of its size (every point in the barrier,
+    J = 0.42 < J0 = 0.9) and on one perturbed by 10 % of R (points on both sides of
+    J0, where the barrier must be C2)."""
+    import scipy.sparse as sp
+
+    m = barrier_model
+    n = m.local.points.shape[0]
+    u0 = -shrink * m.local.points + (0.02 if shrink else 0.1) * rng.standard_normal((n, 3))
+    d = rng.standard_normal((n, 3))
+    asm = ShellAssembler(m.local, m.tables, m.qd, 0)
+    x = m.local.points + u0
+    geo = m.tables.evaluate(x)
+    ratio = (np.linalg.norm(np.cross(geo[:, :, 1], geo[:, :, 2]), axis=-1)
+             / np.sqrt(m.qd[..., kernels.QD_A] * m.qd[..., kernels.QD_A + 1]
+                       - m.qd[..., kernels.QD_A + 2] ** 2))
+    inside = ratio < 0.9
+    assert inside.all() if shrink else (0.05 < inside.mean() < 0.95), inside.mean()
+
+    def energy(u):
+        um, ub, v, f, g = _local_terms(m, u)
+        return um + ub
+
+    def gradient(u):
+        return _local_terms(m, u)[3]
+
+    def hess_dot(u, dd):
+        vals = asm.local_tangent_values(u, 0.0)
+        K = sp.csr_matrix((vals.copy(), asm.indices, asm.indptr), shape=(3 * n, 3 * n))
+        return (K @ dd.reshape(-1)).reshape(-1, 3)
+
+    eps = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+    orders_e = _taylor(energy, lambda u, dd: np.sum(gradient(u) * dd), u0, d, eps)
+    orders_g = _taylor(gradient, hess_dot, u0, d, eps)
+    assert np.all(orders_e > 1.8), orders_e
+    assert np.all(orders_g > 1.8), orders_g
+
+
+def test_area_barrier_is_zero_above_its_onset_and_grows_without_bound(rng):
+    """Above J0 the barrier changes nothing (bit for bit); below, the energy of a
+    uniformly shrunk sphere follows c (ln(J0/J))^3 summed over the points."""
+    plain = make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=0.1)
+    barred = make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=0.1,
+                        area_barrier=0.5)
+    n = plain.local.points.shape[0]
+    u = 0.01 * rng.standard_normal((n, 3))
+    a, b = _local_terms(plain, u), _local_terms(barred, u)
+    assert a[:3] == b[:3] and np.array_equal(a[3], b[3])
+    ta = ShellAssembler(plain.local, plain.tables, plain.qd, 0).local_tangent_values(u, 0.3)
+    tb = ShellAssembler(barred.local, barred.tables, barred.qd, 0).local_tangent_values(u, 0.3)
+    assert np.array_equal(ta, tb)
+    for s in (0.6, 0.3, 0.1):
+        um_b = _local_terms(barred, (s - 1.0) * barred.local.points)[0]
+        um_p = _local_terms(plain, (s - 1.0) * plain.local.points)[0]
+        c = barred.qd[..., kernels.QD_CJ]
+        # scaling the control points scales the limit surface: J = s^2 at every point
+        want = np.sum(c * np.log(0.5 / s**2) ** 3) if s * s < 0.5 else 0.0
+        assert um_b - um_p == pytest.approx(want, rel=1e-10), s

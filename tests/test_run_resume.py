@@ -247,3 +247,17 @@ def test_polar_cap_is_validated_and_hashed_only_when_set():
     for bad in (-1.0, 31.0, float("nan")):
         with pytest.raises(InputError, match=r"shell.polar_cap .* must be in \[0, 30\]"):
             build_config({"shell": {"polar_cap": bad}})
+
+
+def test_area_barrier_is_validated_and_hashed_only_when_set():
+    from pshell.config import hashed_table
+
+    cfg = build_config({})
+    assert cfg.table["shell"]["area_barrier"] == 0.0 and cfg.shell.area_barrier == 0.0
+    assert "area_barrier" not in hashed_table(cfg.table)["shell"]
+    barred = build_config({"shell": {"area_barrier": 0.7}})
+    assert barred.shell.area_barrier == 0.7
+    assert checkpoint.config_hash(barred) != checkpoint.config_hash(cfg)
+    for bad in (-0.1, 0.96, float("inf")):
+        with pytest.raises(InputError, match=r"shell.area_barrier .* must be in \[0, 0.95\]"):
+            build_config({"shell": {"area_barrier": bad}})

@@ -141,7 +141,8 @@ def voigt_transform(A1: np.ndarray, A2: np.ndarray, em: np.ndarray,
 
 def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
                     thickness: float, factor: np.ndarray,
-                    axis: np.ndarray) -> np.ndarray:
+                    axis: np.ndarray, barrier_onset: float = 0.0,
+                    barrier_modulus: float = 0.0) -> np.ndarray:
     """Per-quadrature-point reference data for :mod:`pshell.shell.kernels`.
 
     Parameters
@@ -158,16 +159,22 @@ def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
         Per-element modulus factor (imperfection field; 1 for a perfect shell).
     axis : (3,)
         Unit polar axis of the orthotropy.
+    barrier_onset, barrier_modulus
+        Area ratio ``J0`` below which the area barrier of
+        :mod:`pshell.shell.kernels` acts, and its modulus ``E_J``: the
+        barrier's ``c = E_J h w dA`` (times the element's factor);
+        ``barrier_onset = 0``: no barrier.
 
     Returns
     -------
     (ne, nq, 24)
-        ``[Cm (9), Cb (9), A_ab (3), B_ab (3)]`` with ``Cm = h T^T Q T w dA``
+        ``[Cm (9), Cb (9), A_ab (3), B_ab (3), c, r0]`` with ``Cm = h T^T Q T w dA``
         and ``Cb = h^3/12 T^T Q T w dA`` (``w`` the quadrature weight and
         ``dA = |A_1 x A_2|``), ``A_ab = A_a . A_b`` and ``B_ab = A_a,b . N``
-        in the order (11, 22, 12).
+        in the order (11, 22, 12), and the area barrier's weight ``c`` and
+        threshold ``r0 = J0^2``.
     """
-    from pshell.shell.kernels import QD_A, QD_B, QD_CB, QD_CM, QD_SIZE
+    from pshell.shell.kernels import QD_A, QD_B, QD_CB, QD_CJ, QD_CM, QD_R0, QD_SIZE
 
     geo = tables.evaluate(X)
     xq, A1, A2 = geo[:, :, 0], geo[:, :, 1], geo[:, :, 2]
@@ -189,4 +196,6 @@ def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
     qd[..., QD_A + 2] = np.einsum("...k,...k->...", A1, A2)
     for m in range(3):
         qd[..., QD_B + m] = np.einsum("...k,...k->...", geo[:, :, 3 + m], N)
+    qd[..., QD_CJ] = barrier_modulus * thickness * scale if barrier_onset > 0.0 else 0.0
+    qd[..., QD_R0] = barrier_onset**2
     return qd

@@ -11,7 +11,15 @@ Per quadrature point, with current limit-surface derivatives ``a_1, a_2``
   stiffness matrices ``Cm = h T^T Q T w dA`` and ``Cb = h^3/12 T^T Q T w dA``
   (``T`` maps covariant components to Voigt components in the material
   frame) are precomputed per quadrature point;
-* volume ``V = sum_q w_q x . (a_1 x a_2) / 3``.
+* volume ``V = sum_q w_q x . (a_1 x a_2) / 3``;
+* an optional area barrier (``shell.area_barrier``) added to the membrane
+  energy: with the area ratio ``J = |a_1 x a_2| / |A_1 x A_2|``,
+  ``r = J^2 = det(A + 2 eps) / det A`` and ``r0 = J0^2``, the term
+  ``c (ln(J0 / J))^3 = c (ln(r0 / r) / 2)^3`` for ``r < r0`` (zero above, C2
+  at ``r0``; ``c`` per quadrature point in ``qd``, 0: none).  It is a convex
+  function of ``J`` that grows without bound as ``J -> 0``; its gradient and
+  Hessian in ``eps`` are added to the membrane forces and to the membrane
+  stiffness (:func:`_area_barrier`).
 
 Derivatives are exact (see ``docs`` in the module body).  The kernels loop
 over elements sequentially and scatter straight into the local residual
@@ -24,7 +32,7 @@ import numba
 import numpy as np
 
 # Layout of the per-quadrature-point reference data ``qd[e, q, :]``.
-QD_CM, QD_CB, QD_A, QD_B, QD_SIZE = 0, 9, 18, 21, 24
+QD_CM, QD_CB, QD_A, QD_B, QD_CJ, QD_R0, QD_SIZE = 0, 9, 18, 21, 24, 25, 26
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -95,6 +103,50 @@ def _resultants(qd, eps, kap, c, nm, mb, cm):
 
 
 @_jit
+def _area_barrier(qd, eps, nm, ce):
+    """Add the area barrier's force to ``nm`` and its stiffness to ``ce`` (3, 3);
+    returns its energy (0 where ``r >= r0`` or ``c == 0``).
+
+    ``r = det a / det A`` with ``a_ab = A_ab + 2 e_ab``:
+    ``dr/de = [2 a22, 2 a11, -4 a12] / det A``, ``d2r/de11 de22 = 4 / det A``,
+    ``d2r/de12^2 = -8 / det A``.  With ``L = ln(r0 / r) / 2``:
+    ``Psi = L^3``, ``Psi' = -3 L^2 / (2 r)``, ``Psi'' = 3 (L + L^2) / (2 r^2)``.
+    """
+    c = qd[QD_CJ]
+    if c == 0.0:
+        return 0.0
+    a11 = qd[QD_A] + 2.0 * eps[0]
+    a22 = qd[QD_A + 1] + 2.0 * eps[1]
+    a12 = qd[QD_A + 2] + 2.0 * eps[2]
+    det_a0 = qd[QD_A] * qd[QD_A + 1] - qd[QD_A + 2] * qd[QD_A + 2]
+    r = (a11 * a22 - a12 * a12) / det_a0
+    r0 = qd[QD_R0]
+    if r >= r0:
+        return 0.0
+    if r < 1e-30:
+        r = 1e-30  # a patch of zero area (a1 parallel to a2): a huge, finite barrier
+    L = 0.5 * np.log(r0 / r)
+    d1 = -1.5 * c * L * L / r
+    d2 = 1.5 * c * (L + L * L) / (r * r)
+    g0 = 2.0 * a22 / det_a0
+    g1 = 2.0 * a11 / det_a0
+    g2 = -4.0 * a12 / det_a0
+    nm[0] += d1 * g0
+    nm[1] += d1 * g1
+    nm[2] += d1 * g2
+    ce[0, 0] += d2 * g0 * g0
+    ce[0, 1] += d2 * g0 * g1 + d1 * 4.0 / det_a0
+    ce[0, 2] += d2 * g0 * g2
+    ce[1, 1] += d2 * g1 * g1
+    ce[1, 2] += d2 * g1 * g2
+    ce[2, 2] += d2 * g2 * g2 - d1 * 8.0 / det_a0
+    ce[1, 0] = ce[0, 1]
+    ce[2, 0] = ce[0, 2]
+    ce[2, 1] = ce[1, 2]
+    return c * L * L * L
+
+
+@_jit
 def _energy_terms(qd, eps, kap):
     um = 0.0
     ub = 0.0
@@ -129,6 +181,7 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
     v12 = np.empty(3)
     w2x = np.empty(3)
     wx1 = np.empty(3)
+    ce = np.empty((3, 3))
     um_tot = 0.0
     ub_tot = 0.0
     vol = 0.0
@@ -141,9 +194,9 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
             _qp_state(B, n, pts, x, s)
             _strains(s, d, eps, kap, nrm, c, tmp)
             um, ub = _energy_terms(d, eps, kap)
-            um_tot += um
-            ub_tot += ub
             _resultants(d, eps, kap, c, nm, mb, cm)
+            um_tot += um + _area_barrier(d, eps, nm, ce)
+            ub_tot += ub
             _cross(s[2], cm, t1)
             _cross(cm, s[1], t2)
             for k in range(3):
@@ -165,8 +218,11 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
 
 
 @_jit
-def _material_part(s, d, nrm, c, tmp, ac, Y, Z):
+def _material_part(s, d, ce, nrm, c, tmp, ac, Y, Z):
     """Material (constitutive) part of the reduced Hessian; overwrites ``Z``.
+
+    ``ce`` (3, 3) is the membrane stiffness ``d2W/d eps2`` at the point (the
+    weighted ``Cm`` plus the area barrier's).
 
     ``Y[slot, strain, :]`` is the derivative of strain component ``r``
     (e11, e22, e12, kappa_11, kappa_22, kappa_12) with respect to a slot vector.
@@ -196,7 +252,7 @@ def _material_part(s, d, nrm, c, tmp, ac, Y, Z):
                     acc = 0.0
                     for r in range(3):
                         for q in range(3):
-                            acc += Y[si, r, a] * d[QD_CM + 3 * r + q] * Y[t, q, b]
+                            acc += Y[si, r, a] * ce[r, q] * Y[t, q, b]
                             acc += Y[si, 3 + r, a] * d[QD_CB + 3 * r + q] * Y[t, 3 + q, b]
                     Z[si, t, a, b] = acc
         for m in range(3):
@@ -216,7 +272,7 @@ def _material_part(s, d, nrm, c, tmp, ac, Y, Z):
 
 @_jit
 def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
-                       P, Mc, S1, S2, SX, SC, T1, T2):
+                       P, Mc, S1, S2, SX, SC, T1, T2, ce):
     """Reduced Hessian ``Z`` (6, 6, 3, 3) of ``U + p V`` at one quadrature point.
 
     The Hessian block of control points ``I, J`` is
@@ -228,10 +284,14 @@ def qp_reduced_hessian(s, d, wv, Z, eps, kap, nrm, c, tmp, ac, nm, mb, cm, Y,
     j = _strains(s, d, eps, kap, nrm, c, tmp)
     a1, a2 = s[1], s[2]
     _resultants(d, eps, kap, c, nm, mb, cm)
+    for a in range(3):
+        for b in range(3):
+            ce[a, b] = d[QD_CM + 3 * a + b]
+    _area_barrier(d, eps, nm, ce)
     sm = 0.0
     for m in range(3):
         sm += mb[m] * (s[3 + m, 0] * nrm[0] + s[3 + m, 1] * nrm[1] + s[3 + m, 2] * nrm[2])
-    _material_part(s, d, nrm, c, tmp, ac, Y, Z)
+    _material_part(s, d, ce, nrm, c, tmp, ac, Y, Z)
     # P = I - n n^T;  Mc = -(n cm^T + cm n^T + (sm/j) P) / j
     for a in range(3):
         for b in range(3):
@@ -327,6 +387,7 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
     T2 = np.empty((3, 3))
     Z = np.empty((6, 6, 3, 3))
     Zt = np.empty((54, 6))
+    ce = np.empty((3, 3))
     for e in range(ne):
         n = size[e]
         pts = patches[e]
@@ -339,7 +400,7 @@ def tangent_kernel(x, patches, size, etype, basis, weights, qd, pressure,
                     Bc[q, t, jj] = B[t, jj]
             _qp_state(B, n, pts, x, s)
             qp_reduced_hessian(s, qd[e, q], pressure * weights[q] / 3.0, Z, eps, kap, nrm,
-                               c, tmp, ac, nm, mb, cm, Y, P, Mc, S1, S2, SX, SC, T1, T2)
+                               c, tmp, ac, nm, mb, cm, Y, P, Mc, S1, S2, SX, SC, T1, T2, ce)
             for si in range(6):
                 for a in range(3):
                     for b in range(3):

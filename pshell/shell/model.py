@@ -114,7 +114,10 @@ def build_model(shell: ShellOptions, mesh_options: MeshOptions,
     def stiffness(xq):
         return shell.material.stiffness_field(xq, shell.axis, shell.polar_cap)
 
-    qd = quadrature_data(local.points, tables, stiffness, shell.thickness, factors, shell.axis)
+    mat = shell.material
+    qd = quadrature_data(local.points, tables, stiffness, shell.thickness, factors, shell.axis,
+                         barrier_onset=shell.area_barrier,
+                         barrier_modulus=min(mat.E_m, mat.E_z))
     model = ShellModel(shell=shell, mesh_options=mesh_options, imperfection=imperfection,
                        target=target, local=local, tables=tables, qd=qd, fit_error=fit_err,
                        global_mesh=gm if mpi.rank == 0 else None, reference_volume=0.0,
