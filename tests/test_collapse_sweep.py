@@ -375,3 +375,24 @@ def test_killed_point_resumes_from_its_checkpoint(sweep, tmp_path):
                                atol=1e-6)
     merged = xr.load_dataset(tmp_path / "kill" / "sweep.nc")
     assert (merged.status.values == 1).all() and merged.status.size == 1
+
+
+def test_committed_phase_points_keep_their_config_hashes():
+    """Every point file committed under docs/sweeps/ belongs to its spec's point: keys
+    added later (e.g. shell.polar_cap, shell.area_barrier) leave the hashes of configs
+    that do not set them as they were, so the sweeps resume from the repository."""
+    import glob
+
+    from pshell.sweeps.spec import load_sweep
+
+    root = os.path.join(os.path.dirname(__file__), "..")
+    for spec, folder in (("phase.toml", "phase"),
+                         ("phase_lam0.1_regularised.toml", "phase_lam0.1_regularised")):
+        want = {p.slug: p.config_hash
+                for p in load_sweep(os.path.join(root, "jobs", spec)).points}
+        files = sorted(glob.glob(os.path.join(root, "docs", "sweeps", folder, "points", "*.nc")))
+        assert files, folder
+        for f in files:
+            with xr.open_dataset(f) as ds:
+                got = ds.attrs["sweep_config_hash"]
+            assert got == want[os.path.basename(f)[:-3]], f
