@@ -12,7 +12,7 @@ Sections and keys (every key optional; unknown sections or keys are errors)::
                      polar_axis = [0, 0, 1]  axis of the orthotropy frame
                      polar_cap = 0.0         half-angle (degrees, 0..30) of isotropic
                                              caps at its poles (0: none, the study)
-                     area_barrier = 0.0      area ratio J0 (0..0.95) below which the
+                     area_barrier = 0.0      area ratio J0 (0.1..0.95) below which the
                                              membrane law gets a barrier (0: none)
     [mesh]           kind = "icosphere"      or "sphere", "spheroid", "file"
                      level = 4               icosphere level 0..7

@@ -41,6 +41,8 @@ MAX_POLAR_CAP = 30.0
 #: largest onset of the area barrier: at J0 near 1 it would act on the small strains of
 #: buckling itself
 MAX_AREA_BARRIER = 0.95
+#: smallest onset: below it the barrier would act only on patches already crushed
+MIN_AREA_BARRIER = 0.1
 MESH_KINDS = ("icosphere", "sphere", "spheroid", "file")
 
 
@@ -62,7 +64,7 @@ class ShellOptions:
     spheroids); ``polar_axis`` is the axis of the orthotropy frame;
     ``polar_cap`` (degrees, in [0, 30]; 0: none, as in the study) the half-angle of
     the isotropic caps at its poles (:mod:`pshell.shell.material`);
-    ``area_barrier`` the area ratio ``J0`` in [0, 0.95] below which the membrane
+    ``area_barrier`` the area ratio ``J0`` in [0.1, 0.95] below which the membrane
     energy gets the barrier ``c (ln(J0/J))^3``, ``c = min(E_m, E_z) h`` per unit
     reference area (0: none, the plain Saint Venant–Kirchhoff law of the study;
     :mod:`pshell.shell.kernels`).
@@ -95,10 +97,10 @@ class ShellOptions:
         object.__setattr__(self, "polar_cap", float(cap))
         j0 = self.area_barrier
         if (not isinstance(j0, int | float) or isinstance(j0, bool) or not math.isfinite(j0)
-                or not 0.0 <= j0 <= MAX_AREA_BARRIER):
+                or not (j0 == 0.0 or MIN_AREA_BARRIER <= j0 <= MAX_AREA_BARRIER)):
             raise InputError(f"shell.area_barrier (area ratio below which the membrane law "
-                             f"gets a barrier; 0: none) must be in [0, {MAX_AREA_BARRIER:g}], "
-                             f"got {j0!r}")
+                             f"gets a barrier) must be 0 (none) or in [{MIN_AREA_BARRIER:g}, "
+                             f"{MAX_AREA_BARRIER:g}], got {j0!r}")
         object.__setattr__(self, "area_barrier", float(j0))
 
     @property

@@ -22,14 +22,23 @@ def _local_terms(model, u):
 
 
 @pytest.fixture(scope="module")
+def barrier_model():
+    return make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=0.1, sigma=0.1, seed=3,
+                      area_barrier=0.9)
+
+
+@pytest.fixture(scope="module")
 def ortho_model():
     return make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=3.0, sigma=0.1, seed=3)
 
 
-def test_numba_matches_numpy_reference(ortho_model, rng):
-    m = ortho_model
+@pytest.mark.parametrize("barrier", [False, True])
+def test_numba_matches_numpy_reference(ortho_model, barrier_model, rng, barrier):
+    # with the barrier: a sphere shrunk to 0.75 (J = 0.56 < J0 = 0.9) and perturbed, so
+    # that the barrier's terms dominate the membrane ones
+    m = barrier_model if barrier else ortho_model
     n = m.local.points.shape[0]
-    u = 0.03 * rng.standard_normal((n, 3))
+    u = 0.03 * rng.standard_normal((n, 3)) - (0.25 * m.local.points if barrier else 0.0)
     x = m.local.points + u
     p = 0.7
     um, ub, v, f, g = _local_terms(m, u)
@@ -195,12 +204,6 @@ def test_rigid_rotation_invariance(ortho_model, rng):
     assert abs(um0) < 1e-28 and abs(ub0) < 1e-28
 
 
-@pytest.fixture(scope="module")
-def barrier_model():
-    return make_model(PETSc.COMM_SELF, level=2, slenderness=20.0, lam=0.1, sigma=0.1, seed=3,
-                      area_barrier=0.9)
-
-
 @pytest.mark.parametrize("shrink", [0.0, 0.35])
 def test_taylor_area_barrier(barrier_model, rng, shrink):
     """The membrane energy with the area barrier: gradient and Hessian by Taylor
@@ -254,6 +257,7 @@ def test_area_barrier_is_zero_above_its_onset_and_grows_without_bound(rng):
     ta = ShellAssembler(plain.local, plain.tables, plain.qd, 0).local_tangent_values(u, 0.3)
     tb = ShellAssembler(barred.local, barred.tables, barred.qd, 0).local_tangent_values(u, 0.3)
     assert np.array_equal(ta, tb)
+    asm = ShellAssembler(barred.local, barred.tables, barred.qd, 0)
     for s in (0.6, 0.3, 0.1):
         um_b = _local_terms(barred, (s - 1.0) * barred.local.points)[0]
         um_p = _local_terms(plain, (s - 1.0) * plain.local.points)[0]
@@ -261,3 +265,5 @@ def test_area_barrier_is_zero_above_its_onset_and_grows_without_bound(rng):
         # scaling the control points scales the limit surface: J = s^2 at every point
         want = np.sum(c * np.log(0.5 / s**2) ** 3) if s * s < 0.5 else 0.0
         assert um_b - um_p == pytest.approx(want, rel=1e-10), s
+        assert asm.barrier_energy((s - 1.0) * barred.local.points) == pytest.approx(
+            want, rel=1e-12), s

@@ -258,6 +258,7 @@ def test_area_barrier_is_validated_and_hashed_only_when_set():
     barred = build_config({"shell": {"area_barrier": 0.7}})
     assert barred.shell.area_barrier == 0.7
     assert checkpoint.config_hash(barred) != checkpoint.config_hash(cfg)
-    for bad in (-0.1, 0.96, float("inf")):
-        with pytest.raises(InputError, match=r"shell.area_barrier .* must be in \[0, 0.95\]"):
+    for bad in (-0.1, 0.05, 0.96, float("inf")):
+        with pytest.raises(InputError, match=r"shell.area_barrier .* must be 0 \(none\) or "
+                                             r"in \[0.1, 0.95\]"):
             build_config({"shell": {"area_barrier": bad}})

@@ -6,7 +6,8 @@ states only (:class:`continuation.stable_path.StablePath` on
 jumps at located losses of stability, self-contact).  The run is cut into
 segments that end exactly at the ``save_at`` values of ΔV/V0, where the shape
 is saved (VTU for ParaView and a rendered PNG).  Every accepted step records
-the pressure, the energies (membrane, bending, contact), the contact area, the
+the pressure, the energies (membrane, bending, contact; ``energy_barrier`` is the
+area barrier's part of the membrane energy, 0 without one), the contact area, the
 smallest gap (the search's, and every ``gap_check_every`` steps a brute-force
 check over all limit points far apart on the shell), and the morphology
 (:mod:`pshell.analysis.morphology`: indentations deeper than ``2 h`` below the
@@ -45,7 +46,8 @@ from pshell.shell.model import build_model, limit_points
 log = logging.getLogger(__name__)
 
 STEP_VARS = ("dV_over_V0", "pressure", "pressure_over_pci", "energy_membrane",
-             "energy_bending", "energy_contact", "energy_total", "w_min", "w_max",
+             "energy_bending", "energy_contact", "energy_barrier", "energy_total", "w_min",
+             "w_max",
              "min_gap_over_h", "min_gap_brute_over_h", "contact_area", "n_contact_pairs",
              "n_negative", "n_indentations", "ridge_corners", "elongation", "depth_max_over_h",
              "stretch_min", "stretch_max", "newton_its", "factorizations", "jumped", "wall_s")
@@ -98,6 +100,8 @@ class _Recorder:
                "pressure_over_pci": obs["pressure"] / self.p_ci,
                "energy_membrane": obs["energy_membrane"], "energy_bending": obs["energy_bending"],
                "energy_contact": obs["energy_contact"],
+               "energy_barrier": (self.problem.asm.barrier_energy(u_local)
+                                  if self.cfg.shell.area_barrier > 0.0 else 0.0),
                "energy_total": obs["energy_membrane"] + obs["energy_bending"]
                + obs["energy_contact"], "w_min": obs["w_min"], "w_max": obs["w_max"],
                "min_gap_over_h": obs["min_gap_over_h"], "min_gap_brute_over_h": gap,

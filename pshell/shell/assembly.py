@@ -159,6 +159,14 @@ class ShellAssembler:
         self.comm.tompi4py().Allreduce(arr.copy(), arr)
         return f, g, float(arr[0]), float(arr[1]), float(arr[2])
 
+    def barrier_energy(self, u_local: np.ndarray) -> float:
+        """The area barrier's part of ``U_membrane`` at ``u_local`` (summed over all
+        ranks; 0 without a barrier)."""
+        t = self.tables
+        e = kernels.barrier_energy_kernel(self._X + u_local, t.patches, t.size, t.etype,
+                                          t.basis, t.weights, self.qd)
+        return float(self.comm.tompi4py().allreduce(e))
+
     def local_tangent_values(self, u_local: np.ndarray, pressure: float) -> np.ndarray:
         """Values of the local CSR (``indptr``, ``indices``) of d2(U + pV)."""
         x = self._X + u_local

@@ -167,7 +167,7 @@ def quadrature_data(X: np.ndarray, tables: PatchTables, Q: np.ndarray,
 
     Returns
     -------
-    (ne, nq, 24)
+    (ne, nq, 26)
         ``[Cm (9), Cb (9), A_ab (3), B_ab (3), c, r0]`` with ``Cm = h T^T Q T w dA``
         and ``Cb = h^3/12 T^T Q T w dA`` (``w`` the quadrature weight and
         ``dA = |A_1 x A_2|``), ``A_ab = A_a . A_b`` and ``B_ab = A_a,b . N``

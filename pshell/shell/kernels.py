@@ -103,6 +103,42 @@ def _resultants(qd, eps, kap, c, nm, mb, cm):
 
 
 @_jit
+def _barrier_ratio(qd, eps):
+    """``(r, det A)`` of the area barrier: ``r = det(A + 2 eps) / det A``."""
+    a11 = qd[QD_A] + 2.0 * eps[0]
+    a22 = qd[QD_A + 1] + 2.0 * eps[1]
+    a12 = qd[QD_A + 2] + 2.0 * eps[2]
+    det_a0 = qd[QD_A] * qd[QD_A + 1] - qd[QD_A + 2] * qd[QD_A + 2]
+    return (a11 * a22 - a12 * a12) / det_a0, det_a0
+
+
+@numba.njit(cache=True, nogil=True)
+def barrier_energy_kernel(x, patches, size, etype, basis, weights, qd):
+    """The area barrier's part of the membrane energy over the given elements
+    (included in the ``U_membrane`` of :func:`residual_kernel`)."""
+    ne = patches.shape[0]
+    nq = weights.shape[0]
+    s = np.empty((6, 3))
+    eps = np.empty(3)
+    total = 0.0
+    for e in range(ne):
+        for q in range(nq):
+            d = qd[e, q]
+            if d[QD_CJ] == 0.0:
+                continue
+            _qp_state(basis[etype[e], q], size[e], patches[e], x, s)
+            a1, a2 = s[1], s[2]
+            eps[0] = 0.5 * (a1[0] * a1[0] + a1[1] * a1[1] + a1[2] * a1[2] - d[QD_A])
+            eps[1] = 0.5 * (a2[0] * a2[0] + a2[1] * a2[1] + a2[2] * a2[2] - d[QD_A + 1])
+            eps[2] = 0.5 * (a1[0] * a2[0] + a1[1] * a2[1] + a1[2] * a2[2] - d[QD_A + 2])
+            r, _ = _barrier_ratio(d, eps)
+            if r < d[QD_R0]:
+                L = 0.5 * np.log(d[QD_R0] / max(r, 1e-30))
+                total += d[QD_CJ] * L * L * L
+    return total
+
+
+@_jit
 def _area_barrier(qd, eps, nm, ce):
     """Add the area barrier's force to ``nm`` and its stiffness to ``ce`` (3, 3);
     returns its energy (0 where ``r >= r0`` or ``c == 0``).
@@ -115,11 +151,10 @@ def _area_barrier(qd, eps, nm, ce):
     c = qd[QD_CJ]
     if c == 0.0:
         return 0.0
+    r, det_a0 = _barrier_ratio(qd, eps)
     a11 = qd[QD_A] + 2.0 * eps[0]
     a22 = qd[QD_A + 1] + 2.0 * eps[1]
     a12 = qd[QD_A + 2] + 2.0 * eps[2]
-    det_a0 = qd[QD_A] * qd[QD_A + 1] - qd[QD_A + 2] * qd[QD_A + 2]
-    r = (a11 * a22 - a12 * a12) / det_a0
     r0 = qd[QD_R0]
     if r >= r0:
         return 0.0
@@ -181,7 +216,7 @@ def residual_kernel(x, patches, size, etype, basis, weights, qd, f, g):
     v12 = np.empty(3)
     w2x = np.empty(3)
     wx1 = np.empty(3)
-    ce = np.empty((3, 3))
+    ce = np.zeros((3, 3))  # the barrier's stiffness, unused by the residual
     um_tot = 0.0
     ub_tot = 0.0
     vol = 0.0

@@ -156,11 +156,16 @@ class Material:
                         polar_cap: float) -> np.ndarray:
         """Plane-stress stiffness at reference ``points`` (..., 3): (3, 3) without
         caps (``polar_cap == 0``), else (..., 3, 3) blended towards
-        :attr:`Q_isotropic` near the poles of ``axis`` (``polar_cap`` in degrees)."""
+        :attr:`Q_isotropic` near the poles of ``axis`` (``polar_cap`` in degrees).
+
+        The angle to the nearer pole is that of the position vector from the
+        origin (the mesh's centre) to the axis: on a sphere the arc from the pole,
+        on a spheroid the geocentric angle."""
         if polar_cap == 0.0:
             return self.Q
         x = np.asarray(points, dtype=float)
-        cos = np.abs(x @ np.asarray(axis, dtype=float)) / np.linalg.norm(x, axis=-1)
+        e = np.asarray(axis, dtype=float)
+        cos = np.abs(x @ (e / np.linalg.norm(e))) / np.linalg.norm(x, axis=-1)
         theta = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
         w = cap_weight(theta, polar_cap)[..., None, None]
         return w * self.Q + (1.0 - w) * self.Q_isotropic

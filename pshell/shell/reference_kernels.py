@@ -7,20 +7,30 @@ and its slot Hessian comes from a complex-step derivative of that gradient
 (exact to round-off, no hand-derived second derivatives).  Element vectors
 and matrices then follow from the chain rule with the basis rows, batched
 with ``einsum`` over all elements and quadrature points.  Slow (dense
-per-element matrices); use only on small meshes.
+per-element matrices); use only on small meshes.  The area barrier is written
+through ``r = |a_1 x a_2|^2 / det A`` in the slots (the numba kernels go
+through the strains instead).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pshell.shell.kernels import QD_A, QD_B, QD_CB, QD_CM
+from pshell.shell.kernels import QD_A, QD_B, QD_CB, QD_CJ, QD_CM, QD_R0
+
+
+def _barrier_log(r, qd):
+    """``L = ln(r0 / r) / 2`` where the barrier acts, else 0 (real or complex ``r``)."""
+    r0 = qd[..., QD_R0]
+    inside = (r.real < r0) & (qd[..., QD_CJ] > 0.0)
+    return np.where(inside, 0.5 * np.log(np.where(inside, r0 / np.where(inside, r, 1.0), 1.0)),
+                    0.0)
 
 
 def _slot_gradient(S: np.ndarray, qd: np.ndarray, wv: np.ndarray) -> np.ndarray:
     """Gradient of the density with respect to the slots.
 
-    ``S`` (..., 6, 3) slot vectors (real or complex), ``qd`` (..., 24),
+    ``S`` (..., 6, 3) slot vectors (real or complex), ``qd`` (..., 26),
     ``wv`` (...) volume weight ``p w / 3``.  Returns (..., 6, 3).
     """
     x, a1, a2 = S[..., 0, :], S[..., 1, :], S[..., 2, :]
@@ -51,6 +61,15 @@ def _slot_gradient(S: np.ndarray, qd: np.ndarray, wv: np.ndarray) -> np.ndarray:
     g[..., 2, :] = (Nm[..., 1, None] * a2 + 0.5 * Nm[..., 2, None] * a1 - np.cross(cm, a1)
                     + wv[..., None] * np.cross(x, a1))
     g[..., 3:6, :] = -Mb[..., None] * n[..., None, :]
+    # area barrier c L^3, L = ln(r0/r)/2: dW/dr = -3 c L^2 / (2 r)
+    det_a0 = A[..., 0] * A[..., 1] - A[..., 2] ** 2
+    r = dot(v, v) / det_a0
+    L = _barrier_log(r, qd)
+    dw = -1.5 * qd[..., QD_CJ] * L * L / r
+    g[..., 1, :] += (2.0 * dw / det_a0)[..., None] * (dot(a2, a2)[..., None] * a1
+                                                     - dot(a1, a2)[..., None] * a2)
+    g[..., 2, :] += (2.0 * dw / det_a0)[..., None] * (dot(a1, a1)[..., None] * a2
+                                                     - dot(a1, a2)[..., None] * a1)
     return g
 
 
@@ -72,7 +91,10 @@ def energy_and_volume(x, tables, qd):
     kap = qd[..., QD_B:QD_B + 3] - np.sum(S[..., 3:6, :] * n[..., None, :], -1)
     Cm = qd[..., QD_CM:QD_CM + 9].reshape(qd.shape[:-1] + (3, 3))
     Cb = qd[..., QD_CB:QD_CB + 9].reshape(qd.shape[:-1] + (3, 3))
-    um = 0.5 * np.einsum("eqa,eqab,eqb->", eps, Cm, eps)
+    det_a0 = A[..., 0] * A[..., 1] - A[..., 2] ** 2
+    L = _barrier_log(np.sum(v * v, -1) / det_a0, qd)
+    um = (0.5 * np.einsum("eqa,eqab,eqb->", eps, Cm, eps)
+          + np.sum(qd[..., QD_CJ] * L**3))
     ub = 0.5 * np.einsum("eqa,eqab,eqb->", kap, Cb, kap)
     vol = np.einsum("eqk,eqk,q->", S[..., 0, :], v, tables.weights) / 3.0
     return float(um), float(ub), float(vol)
