@@ -91,8 +91,8 @@ def _global_qd(model):
 
 @pytest.mark.mpi
 def test_polar_caps_change_the_stiffness_only_near_the_poles():
-    from pshell.shell.kernels import QD_CM
     from helpers import make_model
+    from pshell.shell.kernels import QD_CM
 
     plain, xq = _global_qd(make_model(level=2, lam=0.1, poisson_rule="volume"))
     capped, xq_c = _global_qd(make_model(level=2, lam=0.1, poisson_rule="volume",
