@@ -58,6 +58,7 @@ def test_collapse_reaches_target_through_stable_states(small_run):
     assert (0.9 < s_lo).all() and (s_lo[1:] < 1.0).all() and (s_hi < 1.1).all()
     assert ds.attrs["stretch_min_all"] == pytest.approx(float(s_lo.min()))
     assert ds.attrs["final_phase"] in ("single", "double", "multiple")
+    assert (ds.energy_barrier.values == 0.0).all()      # no area barrier in this config
 
 
 @pytest.mark.mpi
