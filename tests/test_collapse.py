@@ -311,3 +311,13 @@ def test_results_converge_as_the_contact_stiffness_grows(tmp_path):
     for d in diffs[1:]:
         assert abs(d[-1]) < abs(d[-2]) < abs(d[-3]), diffs
     assert (np.abs(diffs[0]) < 1e-4 * rows[0, 0]).all(), diffs
+
+
+def test_summary_names_the_model_options():
+    from pshell.jobs.collapse import model_options_note
+
+    assert model_options_note({}) == ""
+    assert model_options_note({"shell_polar_cap": 0.0, "shell_area_barrier": 0.0}) == ""
+    assert (model_options_note({"shell_polar_cap": 10.0, "shell_area_barrier": 0.8})
+            == ", polar caps 10 deg, area barrier J0 = 0.8")
+    assert model_options_note({"shell_area_barrier": 0.7}) == ", area barrier J0 = 0.7"

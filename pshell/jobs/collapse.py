@@ -407,10 +407,22 @@ def _jump_lines(ds) -> list[str]:
             f"{float(ds.jump_energy_after[k]):.4e}" for k in range(ds.sizes.get("jump", 0))]
 
 
+def model_options_note(attrs) -> str:
+    """``", polar caps 10 deg, area barrier J0 = 0.8"`` for the model options a run set
+    (empty for the study's model, and for results written before the options existed)."""
+    parts = []
+    if float(attrs.get("shell_polar_cap", 0.0)) > 0.0:
+        parts.append(f"polar caps {float(attrs['shell_polar_cap']):g} deg")
+    if float(attrs.get("shell_area_barrier", 0.0)) > 0.0:
+        parts.append(f"area barrier J0 = {float(attrs['shell_area_barrier']):g}")
+    return "".join(", " + p for p in parts)
+
+
 def format_collapse(ds) -> str:
     """Human summary of a collapse Dataset."""
     a = ds.attrs
-    lines = [f"collapse, R/h = {a['shell_slenderness']:g}, lam = {a['shell_lam']:g}, "
+    lines = [f"collapse, R/h = {a['shell_slenderness']:g}, lam = {a['shell_lam']:g}"
+             f"{model_options_note(a)}, "
              f"level {a['mesh_level']}, {a['n_dofs']} dofs on {a['n_ranks']} rank(s)",
              f"  {a['n_steps']} volume steps to dV/V0 = {float(ds.dV_over_V0[-1]):.4f} "
              f"({'finished' if a['finished'] else 'not finished'}), {a['n_jumps']} jumps, "
