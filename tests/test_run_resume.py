@@ -235,30 +235,22 @@ def test_foreign_checkpoint_is_refused_on_every_rank(tmp_path_factory):
                          resume=True)
 
 
-def test_polar_cap_is_validated_and_hashed_only_when_set():
+@pytest.mark.parametrize("key, good, bad, msg", [
+    ("polar_cap", 10, (-1.0, 31.0, float("nan")), r"must be in \[0, 30\]"),
+    ("area_barrier", 0.7, (-0.1, 0.05, 0.96, float("inf")),
+     r"must be 0 \(none\) or in \[0.1, 0.95\]"),
+])
+def test_model_options_are_validated_and_hashed_only_when_set(key, good, bad, msg):
+    # shell.polar_cap and shell.area_barrier came after configs were hashed: at 0 they
+    # are left out of the hash, so older checkpoints and sweep points stay valid
     from pshell.config import hashed_table
 
     cfg = build_config({})
-    assert cfg.table["shell"]["polar_cap"] == 0.0 and cfg.shell.polar_cap == 0.0
-    assert "polar_cap" not in hashed_table(cfg.table)["shell"]
-    capped = build_config({"shell": {"polar_cap": 10}})
-    assert capped.shell.polar_cap == 10.0
-    assert checkpoint.config_hash(capped) != checkpoint.config_hash(cfg)
-    for bad in (-1.0, 31.0, float("nan")):
-        with pytest.raises(InputError, match=r"shell.polar_cap .* must be in \[0, 30\]"):
-            build_config({"shell": {"polar_cap": bad}})
-
-
-def test_area_barrier_is_validated_and_hashed_only_when_set():
-    from pshell.config import hashed_table
-
-    cfg = build_config({})
-    assert cfg.table["shell"]["area_barrier"] == 0.0 and cfg.shell.area_barrier == 0.0
-    assert "area_barrier" not in hashed_table(cfg.table)["shell"]
-    barred = build_config({"shell": {"area_barrier": 0.7}})
-    assert barred.shell.area_barrier == 0.7
-    assert checkpoint.config_hash(barred) != checkpoint.config_hash(cfg)
-    for bad in (-0.1, 0.05, 0.96, float("inf")):
-        with pytest.raises(InputError, match=r"shell.area_barrier .* must be 0 \(none\) or "
-                                             r"in \[0.1, 0.95\]"):
-            build_config({"shell": {"area_barrier": bad}})
+    assert cfg.table["shell"][key] == 0.0 and getattr(cfg.shell, key) == 0.0
+    assert key not in hashed_table(cfg.table)["shell"]
+    other = build_config({"shell": {key: good}})
+    assert getattr(other.shell, key) == float(good)
+    assert checkpoint.config_hash(other) != checkpoint.config_hash(cfg)
+    for value in bad:
+        with pytest.raises(InputError, match=rf"shell.{key} .* {msg}"):
+            build_config({"shell": {key: value}})
