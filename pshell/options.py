@@ -56,6 +56,11 @@ def apply_petsc_defaults(prefix: str) -> None:
             opts.setValue(prefix + key, value)
 
 
+def _is_number(v) -> bool:
+    """A finite int or float, not a bool."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 @dataclass(frozen=True)
 class ShellOptions:
     """Shell geometry and material.
@@ -90,14 +95,12 @@ class ShellOptions:
         if ax.shape != (3,) or not np.isfinite(ax).all() or np.linalg.norm(ax) == 0:
             raise InputError(f"polar_axis must be a non-zero 3-vector, got {self.polar_axis!r}")
         cap = self.polar_cap
-        if (not isinstance(cap, int | float) or isinstance(cap, bool) or not math.isfinite(cap)
-                or not 0.0 <= cap <= MAX_POLAR_CAP):
+        if not (_is_number(cap) and 0.0 <= cap <= MAX_POLAR_CAP):
             raise InputError(f"shell.polar_cap (half-angle of the isotropic polar caps, "
                              f"degrees) must be in [0, {MAX_POLAR_CAP:g}], got {cap!r}")
         object.__setattr__(self, "polar_cap", float(cap))
         j0 = self.area_barrier
-        if (not isinstance(j0, int | float) or isinstance(j0, bool) or not math.isfinite(j0)
-                or not (j0 == 0.0 or MIN_AREA_BARRIER <= j0 <= MAX_AREA_BARRIER)):
+        if not (_is_number(j0) and (j0 == 0.0 or MIN_AREA_BARRIER <= j0 <= MAX_AREA_BARRIER)):
             raise InputError(f"shell.area_barrier (area ratio below which the membrane law "
                              f"gets a barrier) must be 0 (none) or in [{MIN_AREA_BARRIER:g}, "
                              f"{MAX_AREA_BARRIER:g}], got {j0!r}")
@@ -199,7 +202,6 @@ class ContactOptions:
         for name, low, high in (("stiffness", 1.0, 1e9), ("range_factor", 0.5, 10.0),
                                 ("exclusion", 1.5, 100.0), ("margin", 0.05, 5.0)):
             v = getattr(self, name)
-            if (not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v)
-                    or not low <= v <= high):
+            if not (_is_number(v) and low <= v <= high):
                 raise InputError(f"contact {name} must be a number in [{low:g}, {high:g}], "
                                  f"got {v!r}")

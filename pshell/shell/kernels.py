@@ -103,13 +103,20 @@ def _resultants(qd, eps, kap, c, nm, mb, cm):
 
 
 @_jit
-def _barrier_ratio(qd, eps):
-    """``(r, det A)`` of the area barrier: ``r = det(A + 2 eps) / det A``."""
+def _barrier_state(qd, eps):
+    """``(L, r, det A, a11, a22, a12)`` of the area barrier at one point:
+    ``a_ab = A_ab + 2 e_ab``, ``r = det a / det A`` (clamped at 1e-30: a patch of zero
+    area, a1 parallel to a2, gets a huge, finite barrier) and ``L = ln(r0 / r) / 2``,
+    0 where the barrier does not act (``r >= r0`` or ``c == 0``)."""
     a11 = qd[QD_A] + 2.0 * eps[0]
     a22 = qd[QD_A + 1] + 2.0 * eps[1]
     a12 = qd[QD_A + 2] + 2.0 * eps[2]
     det_a0 = qd[QD_A] * qd[QD_A + 1] - qd[QD_A + 2] * qd[QD_A + 2]
-    return (a11 * a22 - a12 * a12) / det_a0, det_a0
+    r = max((a11 * a22 - a12 * a12) / det_a0, 1e-30)
+    L = 0.0
+    if qd[QD_CJ] != 0.0 and r < qd[QD_R0]:
+        L = 0.5 * np.log(qd[QD_R0] / r)
+    return L, r, det_a0, a11, a22, a12
 
 
 @numba.njit(cache=True, nogil=True)
@@ -120,6 +127,10 @@ def barrier_energy_kernel(x, patches, size, etype, basis, weights, qd):
     nq = weights.shape[0]
     s = np.empty((6, 3))
     eps = np.empty(3)
+    kap = np.empty(3)
+    nrm = np.empty(3)
+    c = np.empty((3, 3))
+    tmp = np.empty(3)
     total = 0.0
     for e in range(ne):
         for q in range(nq):
@@ -127,14 +138,9 @@ def barrier_energy_kernel(x, patches, size, etype, basis, weights, qd):
             if d[QD_CJ] == 0.0:
                 continue
             _qp_state(basis[etype[e], q], size[e], patches[e], x, s)
-            a1, a2 = s[1], s[2]
-            eps[0] = 0.5 * (a1[0] * a1[0] + a1[1] * a1[1] + a1[2] * a1[2] - d[QD_A])
-            eps[1] = 0.5 * (a2[0] * a2[0] + a2[1] * a2[1] + a2[2] * a2[2] - d[QD_A + 1])
-            eps[2] = 0.5 * (a1[0] * a2[0] + a1[1] * a2[1] + a1[2] * a2[2] - d[QD_A + 2])
-            r, _ = _barrier_ratio(d, eps)
-            if r < d[QD_R0]:
-                L = 0.5 * np.log(d[QD_R0] / max(r, 1e-30))
-                total += d[QD_CJ] * L * L * L
+            _strains(s, d, eps, kap, nrm, c, tmp)
+            L = _barrier_state(d, eps)[0]
+            total += d[QD_CJ] * L * L * L
     return total
 
 
@@ -151,16 +157,9 @@ def _area_barrier(qd, eps, nm, ce):
     c = qd[QD_CJ]
     if c == 0.0:
         return 0.0
-    r, det_a0 = _barrier_ratio(qd, eps)
-    a11 = qd[QD_A] + 2.0 * eps[0]
-    a22 = qd[QD_A + 1] + 2.0 * eps[1]
-    a12 = qd[QD_A + 2] + 2.0 * eps[2]
-    r0 = qd[QD_R0]
-    if r >= r0:
+    L, r, det_a0, a11, a22, a12 = _barrier_state(qd, eps)
+    if L == 0.0:
         return 0.0
-    if r < 1e-30:
-        r = 1e-30  # a patch of zero area (a1 parallel to a2): a huge, finite barrier
-    L = 0.5 * np.log(r0 / r)
     d1 = -1.5 * c * L * L / r
     d2 = 1.5 * c * (L + L * L) / (r * r)
     g0 = 2.0 * a22 / det_a0

@@ -23,8 +23,7 @@ def _barrier_log(r, qd):
     """``L = ln(r0 / r) / 2`` where the barrier acts, else 0 (real or complex ``r``)."""
     r0 = qd[..., QD_R0]
     inside = (r.real < r0) & (qd[..., QD_CJ] > 0.0)
-    return np.where(inside, 0.5 * np.log(np.where(inside, r0 / np.where(inside, r, 1.0), 1.0)),
-                    0.0)
+    return 0.5 * np.log(np.where(inside, r0 / np.where(inside, r, 1.0), 1.0))
 
 
 def _slot_gradient(S: np.ndarray, qd: np.ndarray, wv: np.ndarray) -> np.ndarray:
