@@ -198,8 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
                              ("gallery", "final shapes of a collapse sweep on the lam x R/h "
                                          "grid", cmd_gallery)):
         p = sub.add_parser(name, help=f"{what} (no MPI needed)")
-        p.add_argument("file", help="merged sweep of collapse runs (OUT/sweep.nc; the "
-                                    "gallery reads the point files beside it)")
+        p.add_argument("files", nargs="+", help="merged sweep(s) of collapse runs "
+                       "(OUT/sweep.nc; the gallery reads the point files beside each); a "
+                       "later sweep fills the points an earlier one has missing or failed")
         p.add_argument("-o", "--output", required=True, help="figure (.png, .pdf or .svg)")
         p.add_argument("--sel", action="append", default=[], metavar="DIM=VALUE",
                        help="pick one value of another sweep axis (repeatable)")
@@ -488,13 +489,14 @@ def cmd_energy(args) -> int:
 
 
 def _collapse_grid(args):
-    """The collapse sweep of ``args.file`` on the (R/h, lam) grid (checked)."""
-    from pshell.plots.phase import check_collapse_sweep, grid
+    """The collapse sweep(s) of ``args.files`` on the (R/h, lam) grid (checked)."""
+    from pshell.plots.phase import check_collapse_sweep, combine_collapse_sweeps, grid
 
     _check_figure(args.output)
-    ds = _load(args.file)
-    check_collapse_sweep(ds, args.file)
-    return grid(ds, args.sel)
+    datasets = [_load(f) for f in args.files]
+    for f, ds in zip(args.files, datasets, strict=True):
+        check_collapse_sweep(ds, f)
+    return grid(combine_collapse_sweeps(datasets, args.files), args.sel)
 
 
 def cmd_phase(args) -> int:
@@ -510,7 +512,7 @@ def cmd_gallery(args) -> int:
     from pshell.plots.phase import plot_gallery
 
     ds = _collapse_grid(args)
-    _on_root(plot_gallery, ds, args.output, os.path.dirname(os.path.abspath(args.file)))
+    _on_root(plot_gallery, ds, args.output, os.path.dirname(os.path.abspath(args.files[0])))
     _say(f"wrote {args.output}")
     return 0
 

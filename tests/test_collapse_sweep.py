@@ -296,6 +296,45 @@ def test_figures_and_info_of_a_collapse_sweep(sweep, tmp_path, capsys):
     os.unlink(soft_path)
 
 
+def test_figures_of_two_sweeps_fill_each_others_points(sweep, tmp_path, capsys):
+    """A second sweep (another model, in another folder) fills the point the first has
+    failed: its point file resolves against its own folder and the cell carries its
+    model options; ``--sel DIM=V1,V2`` keeps the axis with those values in that order."""
+    import json
+
+    from pshell.plots.phase import combine_collapse_sweeps, grid
+
+    _, out, _ = sweep
+    with xr.open_dataset(os.path.join(out, "sweep.nc")) as ds:
+        first = ds.load()
+    first["status"][:] = [[2], [1]]             # lam = 0.5 failed, lam = 2 done
+    second = first.copy(deep=True)
+    second["status"][:] = 1
+    config = json.loads(second.attrs["config"])
+    config["shell"].update(polar_cap=10.0, area_barrier=0.8)
+    second.attrs["config"] = json.dumps(config)
+    other = tmp_path / "other"
+    shutil.copytree(out, other)
+    paths = [str(tmp_path / "first.nc"), str(other / "sweep.nc")]
+    first.to_netcdf(paths[0])
+    second.to_netcdf(paths[1])
+    both = grid(combine_collapse_sweeps([first, second], paths))
+    assert both.status.values.tolist() == [[1, 1]]
+    assert both.model_note.values.tolist() == [["caps 10°, J0 = 0.8", ""]]
+    files = both.point_file.values[0]
+    assert files[0] == os.path.join(str(other), "points", "lam0.5_slenderness30.nc")
+    assert files[1] == os.path.join(str(tmp_path), "points", "lam2_slenderness30.nc")
+    picked = grid(combine_collapse_sweeps([first, second], paths), ["lam=2,0.5"])
+    assert picked.lam.values.tolist() == [0.5, 2.0]   # grid sorts the axes
+    assert picked.status.dims == ("slenderness", "lam")
+    for what in ("phase", "gallery"):
+        fig = tmp_path / f"{what}_two.png"
+        code, _, err = _cli([what, *paths, "--sel", "lam=0.5,2", "-o", str(fig)], capsys)
+        assert code == 0 and _png(fig), err
+    code, _, err = _cli(["gallery", *paths, "--sel", "lam=0.5,3", "-o", str(fig)], capsys)
+    assert code == 2 and "lam=3: no such value" in err
+
+
 def test_figures_refuse_other_files(sweep, tmp_path, capsys):
     from pshell.sweeps.merge import write_merged
 

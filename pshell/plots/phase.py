@@ -57,6 +57,65 @@ def check_collapse_sweep(ds, where: str) -> None:
                          f"(load.control = \"collapse\")")
 
 
+def model_note(config: dict) -> str:
+    """``"caps 10°, J0 = 0.8"`` for the model options a sweep's config sets (the polar
+    caps and the area barrier of :mod:`pshell.shell.material` and
+    :mod:`pshell.shell.kernels`); empty for the study's model."""
+    shell = config.get("shell", {})
+    parts = []
+    for key, text in (("polar_cap", "caps {:g}°"), ("area_barrier", "J0 = {:g}")):
+        value = shell.get(key, 0.0)
+        if isinstance(value, int | float) and value > 0:
+            parts.append(text.format(value))
+    return ", ".join(parts)
+
+
+def combine_collapse_sweeps(datasets: list, paths: list[str]):
+    """One collapse sweep of several, for figures that show more than one model.
+
+    Each point is taken from the first sweep where it is done, else the first where
+    it failed (:func:`pshell.sweeps.merge.combine_sweeps`): a later sweep fills the
+    cells an earlier one has missing or failed.
+
+    Parameters
+    ----------
+    datasets : list of xarray.Dataset
+        Merged collapse sweeps (checked by :func:`check_collapse_sweep`) over the same
+        axes.
+    paths : list of str
+        Their files: the point files they name are made absolute against each
+        file's folder.
+
+    Returns
+    -------
+    xarray.Dataset
+        The combined sweep with ``model_note`` per point: the model options of the
+        sweep it came from (:func:`model_note`; "" for the study's model).
+
+    Raises
+    ------
+    InputError
+        Sweeps over different axes.
+    """
+    import xarray as xr
+
+    from pshell.sweeps.merge import combine_sweeps
+
+    parts = []
+    for ds, path in zip(datasets, paths, strict=True):
+        folder = os.path.dirname(os.path.abspath(path))
+        files = np.vectorize(lambda f, d=folder: os.path.join(d, f) if f else "",
+                             otypes=[object])(ds.point_file.values.astype(str))
+        note = model_note(json.loads(ds.attrs.get("config", "{}")))
+        parts.append(ds.assign(point_file=(ds.point_file.dims, files.astype(str)),
+                               model_note=xr.full_like(ds.point_file, note, dtype=object)
+                               .astype(str)))
+    try:
+        return combine_sweeps(parts)
+    except ValueError as exc:
+        raise InputError(str(exc).splitlines()[0]) from None
+
+
 def grid(ds, selections: list[str] = ()):
     """The sweep on the (``slenderness``, ``lam``) grid.
 
@@ -108,6 +167,13 @@ def _softened(ds) -> np.ndarray:
         return np.zeros(ds.status.shape, dtype=bool)
     s = ds.stretch_min_final.values
     return np.isfinite(s) & (s < SVK_SOFTENING_STRETCH)
+
+
+def _notes(ds) -> np.ndarray:
+    """The model options of each point (:func:`combine_collapse_sweeps`; "" where none)."""
+    if "model_note" not in ds:
+        return np.full(ds.status.shape, "", dtype=object)
+    return ds.model_note.values.astype(str)
 
 
 def _setup_axes(ax, lam: np.ndarray, rh: np.ndarray) -> None:
@@ -167,6 +233,9 @@ def plot_phase(ds, path: str) -> None:
     corners = ds.ridge_corners.values
     transient = ds.transient.values
     soft = _softened(ds)
+    notes = _notes(ds)
+    marked = sorted({n for n, st in zip(notes.ravel(), status.ravel(), strict=True)
+                     if n and st == 1})
     fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(lam) + 2.5),
                                     max(4.0, 0.7 * len(rh) + 2.0)))
     seen = set()
@@ -186,8 +255,10 @@ def plot_phase(ds, path: str) -> None:
         if soft[i, j]:
             ax.plot(x, y, "o", ms=17, mew=1.2, color="0.35", mfc="none")
             seen.add("softened")
-        if corners[i, j] >= 0:
-            ax.annotate(f"{int(corners[i, j])}", (x, y), xytext=(8, 4),
+        mark = "*" * (1 + marked.index(notes[i, j])) if notes[i, j] else ""
+        if corners[i, j] >= 0 or mark:
+            text = f"{int(corners[i, j])}" if corners[i, j] >= 0 else ""
+            ax.annotate(text + mark, (x, y), xytext=(8, 4),
                         textcoords="offset points", fontsize=9)
     _setup_axes(ax, lam, rh)
     handles = [Line2D([], [], ls="none", marker=MARKERS[n], ms=8, color=COLOURS[n], label=n)
@@ -202,6 +273,8 @@ def plot_phase(ds, path: str) -> None:
     for n, c in (("failed", "C3"), ("missing", "0.6")):
         if n in seen:
             handles.append(Line2D([], [], ls="none", marker="x", ms=8, mew=2, color=c, label=n))
+    for k, note in enumerate(marked):
+        handles.append(Line2D([], [], ls="none", label=f"{'*' * (k + 1)}: {note}"))
     ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
               title="phase (label: N)", title_fontsize=8)
     ax.set_title(f"{ds.attrs.get('title', 'pshell sweep')}: final phase\n{_subtitle(ds)}",
@@ -297,6 +370,7 @@ def plot_gallery(ds, path: str, folder: str) -> None:
     rh = ds.slenderness.values.astype(float)
     status = ds.status.values
     soft = _softened(ds)
+    notes = _notes(ds)
     shapes = {}
     for i, j in np.ndindex(status.shape):
         if status[i, j] == 1:
@@ -326,6 +400,8 @@ def plot_gallery(ds, path: str, folder: str) -> None:
             draw_shape(ax, q, faces, face_val, norm, elev=elev, azim=azim, linewidth=0.05,
                        zoom=1.35)
             label = f"{ds.phase.values[i, j]}, N = {n}"
+            if notes[i, j]:
+                label += f"\n{notes[i, j]}"
             if soft[i, j]:
                 label += f"\nstretch {float(ds.stretch_min_final.values[i, j]):.2f} < 1/√3"
             ax.text2D(0.5, 0.0, label, fontsize=7, ha="center", va="bottom",

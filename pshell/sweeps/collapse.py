@@ -258,7 +258,8 @@ def merge_collapse(spec: SweepSpec, out: str):
 
 def select_points(ds, selections: list[str]):
     """Apply ``DIM=VALUE`` selections (``xarray`` ``.sel`` of sweep axes; a float
-    axis matches to a relative 1e-9) and drop the selected dimensions.
+    axis matches to a relative 1e-9) and drop the selected dimensions;
+    ``DIM=V1,V2,...`` keeps the dimension with those values, in that order.
 
     Raises
     ------
@@ -274,21 +275,27 @@ def select_points(ds, selections: list[str]):
             raise InputError(f"--sel {dim!r}: not an axis of the sweep (axes: "
                              f"{', '.join(axes) or 'none left'})")
         coord = ds[dim].values
-        if coord.dtype.kind in "iuf":
-            try:
-                value = float(raw)
-            except ValueError:
-                raise InputError(f"--sel {dim}: {raw!r} is not a number") from None
-            match = np.flatnonzero(np.isclose(coord.astype(float), value, rtol=1e-9, atol=0))
-        elif coord.dtype.kind == "b":
-            match = np.flatnonzero(coord == (raw.lower() in ("1", "true", "yes")))
-        else:
-            match = np.flatnonzero(coord.astype(str) == raw)
-        if not len(match):
-            raise InputError(f"--sel {dim}={raw}: no such value (have "
-                             f"{', '.join(_fmt(c) for c in coord)})")
-        ds = ds.isel({dim: int(match[0])})
+        picks = [_match_value(dim, coord, v.strip()) for v in raw.split(",")]
+        ds = ds.isel({dim: picks if "," in raw else picks[0]})
     return ds
+
+
+def _match_value(dim: str, coord: np.ndarray, raw: str) -> int:
+    """Index of the value ``raw`` on the axis ``dim`` (InputError when it has none)."""
+    if coord.dtype.kind in "iuf":
+        try:
+            value = float(raw)
+        except ValueError:
+            raise InputError(f"--sel {dim}: {raw!r} is not a number") from None
+        match = np.flatnonzero(np.isclose(coord.astype(float), value, rtol=1e-9, atol=0))
+    elif coord.dtype.kind == "b":
+        match = np.flatnonzero(coord == (raw.lower() in ("1", "true", "yes")))
+    else:
+        match = np.flatnonzero(coord.astype(str) == raw)
+    if not len(match):
+        raise InputError(f"--sel {dim}={raw}: no such value (have "
+                         f"{', '.join(_fmt(c) for c in coord)})")
+    return int(match[0])
 
 
 def format_collapse_sweep(ds) -> str:
