@@ -1,21 +1,25 @@
-"""Principal stretches of the states kept by a collapse sweep's points, for points run
-before the collapse recorded ``stretch_min`` per step.
+"""Principal stretches and membrane convexity of the states kept by a collapse sweep's
+points, for points run before the collapse recorded them per step.
 
     python scripts/point_stretches.py OUT_DIR --config jobs/collapse_study.toml \
-        --out OUT_DIR/stretches.json
+        --out OUT_DIR/stretches.json [--set KEY=VALUE ...]
 
 For every ``OUT_DIR/points/<slug>.nc`` that holds a final shape, and every
 ``<slug>.ckpt.npz`` (its last accepted state ``w``, a descent's state ``w_descent`` and
 its saved shapes), the smallest and largest principal stretch of the mid-surface over
-all quadrature points (:func:`pshell.analysis.strain.stretch_range`).  The model is
-built from ``--config`` with the slug's ``lam`` and ``slenderness`` and the level in
-the file (level 4 for checkpoints, the sweep's level).  One rank (shapes are turned
+all quadrature points (:func:`pshell.analysis.strain.stretch_range`) and the smallest
+membrane convexity (:func:`pshell.analysis.strain.convexity_min`, below 0 where the
+membrane law has softened).  The model is built from ``--config`` and the ``--set``
+overrides of the sweep's ``[set]`` (e.g. ``shell.area_barrier=0.8``) with the slug's
+``lam`` and ``slenderness`` and the level in the file (level 4 for checkpoints, the
+sweep's level).  One rank (shapes are turned
 back into states serially).  The JSON records commit, date, machine and command.
 
 ``--write`` also adds ``stretch_min_final`` and ``stretch_max_final`` (with
-``stretch_source``, this script's commit and date) to the point files that lack them, so
-that the merged sweep shows them for every finished point (a point run with the
-current code has both from its own records).  The attributes are added in place with
+``stretch_source``, this script's commit and date) and ``membrane_convexity_final``
+(with ``convexity_source``) to the point files that lack them, so that the merged sweep
+shows them for every finished point (a point run with the current code has them from
+its own records).  The attributes are added in place with
 netCDF4 (append mode), so nothing else in the file changes; one rank only.
 """
 
@@ -31,14 +35,14 @@ import sys
 import numpy as np
 
 
-def _model(config: str, lam: float, slenderness: float, level: int):
+def _model(config: str, sets: list[str], lam: float, slenderness: float, level: int):
     from petsc4py import PETSc
 
     from pshell.config import load_config
     from pshell.problems.collapse import CollapseProblem
     from pshell.shell.model import build_model
 
-    cfg = load_config(config, [f"shell.lam={lam}", f"shell.slenderness={slenderness}",
+    cfg = load_config(config, [*sets, f"shell.lam={lam}", f"shell.slenderness={slenderness}",
                                f"mesh.level={level}"])
     model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, PETSc.COMM_WORLD)
     return model, CollapseProblem(model, cfg.collapse.contact)
@@ -59,7 +63,7 @@ def main() -> None:
     petsc4py.init(sys.argv[:1])
     import xarray as xr
 
-    from pshell.analysis.strain import SVK_SOFTENING_STRETCH, stretch_range
+    from pshell.analysis.strain import SVK_SOFTENING_STRETCH, convexity_min, stretch_range
     from pshell.io import atomic_path, provenance
     from pshell.shell.model import limit_points
 
@@ -67,6 +71,8 @@ def main() -> None:
     ap.add_argument("sweep_dir")
     ap.add_argument("--config", required=True)
     ap.add_argument("--level", type=int, default=4, help="mesh level of the checkpoints")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override of the sweep's [set] (repeatable)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--write", action="store_true",
                     help="add the final state's stretches to point files that lack them")
@@ -88,21 +94,21 @@ def main() -> None:
             continue
         lam, rh = float(m.group(1)), float(m.group(2))
         states = {}
-        has = True      # checkpoints: nothing to write
+        has = set()     # attributes the point file has already (checkpoints: not written)
         if name.endswith(".nc"):
             with xr.open_dataset(path) as ds:
                 if "final_points" not in ds:
                     continue
                 level = int(ds.attrs["mesh_level"])
-                model, prob = _model(args.config, lam, rh, level)
+                model, prob = _model(args.config, args.set, lam, rh, level)
                 # limit positions of the reference surface, original vertex order
                 ref = limit_points(model, np.zeros_like(model.local.points))[:, 0]
                 disp = ds["final_points"].values - ref
                 dv = float(ds["dV_over_V0"].values[-1])
                 states[f"final, dV/V0 = {dv:.4f}"] = prob.state_from_limit(disp)
-                has = "stretch_min_final" in ds.attrs
+                has = set(ds.attrs)
         else:
-            model, prob = _model(args.config, lam, rh, args.level)
+            model, prob = _model(args.config, args.set, lam, rh, args.level)
             with np.load(path) as z:
                 meta = json.loads(str(z["meta"]))
                 dv = meta["rows"][-1]["dV_over_V0"]
@@ -119,15 +125,26 @@ def main() -> None:
                     print(f"{name}: only its saved shapes are read (its states are in the "
                           "partition order of the run that wrote it)", flush=True)
         for what, w in states.items():
-            lo, hi = stretch_range(model, prob.asm.local_displacement(w))
+            u = prob.asm.local_displacement(w)
+            lo, hi = stretch_range(model, u)
+            kappa = convexity_min(model, u)
             results.append({"file": name, "lam": lam, "slenderness": rh, "state": what,
                             "stretch_min": lo, "stretch_max": hi,
-                            "below_svk_softening": bool(lo < SVK_SOFTENING_STRETCH)})
-            print(f"{name:34s} {what:42s} stretch {lo:.4f} .. {hi:.4f}", flush=True)
-            if args.write and what.startswith("final") and not has:
-                _add_attrs(path, {"stretch_min_final": lo, "stretch_max_final": hi,
-                                  "stretch_source": f"scripts/point_stretches.py at "
-                                  f"{prov['git_commit']}, {prov['date_utc']}"})
+                            "below_svk_softening": bool(lo < SVK_SOFTENING_STRETCH),
+                            "membrane_convexity_min": kappa,
+                            "convexity_below_zero": bool(kappa < 0.0)})
+            print(f"{name:34s} {what:42s} stretch {lo:.4f} .. {hi:.4f}  "
+                  f"convexity {kappa:.4f}", flush=True)
+            if not (args.write and what.startswith("final") and name.endswith(".nc")):
+                continue
+            source = f"scripts/point_stretches.py at {prov['git_commit']}, {prov['date_utc']}"
+            add = {}
+            if "stretch_min_final" not in has:
+                add.update(stretch_min_final=lo, stretch_max_final=hi, stretch_source=source)
+            if "membrane_convexity_final" not in has:
+                add.update(membrane_convexity_final=kappa, convexity_source=source)
+            if add:
+                _add_attrs(path, add)
     doc = {"what": __doc__.splitlines()[0], "svk_softening_stretch": SVK_SOFTENING_STRETCH,
            "command": " ".join(["python"] + sys.argv), "results": results, **prov}
     with atomic_path(args.out) as tmp, open(tmp, "w") as fh:

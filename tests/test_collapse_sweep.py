@@ -30,6 +30,7 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 #: per-point variable of the merged sweep -> attribute of the point file
 SCALARS = {"phase": "final_phase", "n_indentations": "final_n_indentations",
            "stretch_min_all": "stretch_min_all", "stretch_min_final": "stretch_min_final",
+           "membrane_convexity_final": "membrane_convexity_final",
            "ridge_corners": "final_ridge_corners", "transient": "transient",
            "max_indentations": "max_indentations", "beta": "energy_beta",
            "beta_stderr": "energy_beta_stderr", "energy_peak": "energy_peak",
@@ -281,11 +282,17 @@ def test_figures_and_info_of_a_collapse_sweep(sweep, tmp_path, capsys):
 
     with xr.open_dataset(merged) as ds:
         soft = ds.load()
+    # points that record the membrane convexity are judged by it, not by the stretch
+    assert np.all(soft.membrane_convexity_final.values > 0.5)
     soft["stretch_min_final"][0, 0] = 0.3
+    assert "!" not in format_collapse_sweep(soft)
+    soft["membrane_convexity_final"][0, 0] = -0.2
     text = format_collapse_sweep(soft)
-    assert " !0.300 " in text and "below 0.577: the membrane law softens" in text
-    # a sweep merged before the variable existed: the column shows "-"
-    old = format_collapse_sweep(soft.drop_vars("stretch_min_final"))
+    assert " !0.300 " in text and "membrane convexity below 0" in text
+    # points merged before the convexity existed: the stretch below 1/sqrt(3) decides
+    assert " !0.300 " in format_collapse_sweep(soft.drop_vars("membrane_convexity_final"))
+    # a sweep merged before the variables existed: the column shows "-"
+    old = format_collapse_sweep(soft.drop_vars(["stretch_min_final", "membrane_convexity_final"]))
     assert "!" not in old and len(old.splitlines()) == len(text.splitlines()) - 1
     soft_path = os.path.join(out, "soft.nc")    # beside sweep.nc: the point files resolve
     soft.to_netcdf(soft_path)

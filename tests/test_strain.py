@@ -65,3 +65,111 @@ def test_stretches_of_linear_maps_of_the_sphere(comm, a):
     else:
         assert hi == pytest.approx(1.0, abs=1e-12)
         assert a - 1e-12 <= lo < 1.02 * a
+
+
+def _random_point(rng, barrier: bool):
+    """Quadrature data of one point (reference metric, a positive definite membrane
+    stiffness, the barrier with J0 = 0.8 or off) and a current metric a = g^T g."""
+    from pshell.shell.kernels import QD_A, QD_CJ, QD_CM, QD_R0, QD_SIZE
+
+    G = rng.standard_normal((3, 2))
+    g = (np.eye(3) + 0.35 * rng.standard_normal((3, 3))) @ G
+    R = rng.standard_normal((3, 3))
+    qd = np.zeros(QD_SIZE)
+    qd[QD_A:QD_A + 3] = [G[:, 0] @ G[:, 0], G[:, 1] @ G[:, 1], G[:, 0] @ G[:, 1]]
+    qd[QD_CM:QD_CM + 9] = (R @ R.T + 0.5 * np.eye(3)).ravel()
+    qd[QD_CJ] = 0.7 if barrier else 0.0
+    qd[QD_R0] = 0.8**2
+    return qd, G, g
+
+
+def _metric(g):
+    return np.array([g[:, 0] @ g[:, 0], g[:, 1] @ g[:, 1], g[:, 0] @ g[:, 1]])
+
+
+def _density(qd, a):
+    """Membrane energy density of the kernels written on the metrics:
+    e^T C e / 2 + c (ln(r0/r)/2)^3 for r = det a / det A < r0, e = (a - A)/2."""
+    from pshell.shell.kernels import QD_A, QD_CJ, QD_CM, QD_R0
+
+    A = qd[QD_A:QD_A + 3]
+    e = 0.5 * (a - A)
+    w = 0.5 * e @ qd[QD_CM:QD_CM + 9].reshape(3, 3) @ e
+    r = (a[0] * a[1] - a[2] ** 2) / (A[0] * A[1] - A[2] ** 2)
+    if r < qd[QD_R0]:
+        w += qd[QD_CJ] * (0.5 * np.log(qd[QD_R0] / r)) ** 3
+    return w
+
+
+def _curvature(qd, base, s0, v, Am):
+    """d^2/ds^2 at s = s0 of the density along g(s) = base (I + (s/s0 - 1) v v^T Am): a
+    second central difference Richardson-extrapolated from the steps 2e-3 s0 and
+    1e-3 s0 (truncation ~h^4; roundoff ~1e-7 relative)."""
+    def at(s):
+        return _density(qd, _metric(base @ (np.eye(2) + (s / s0 - 1.0) * np.outer(v, Am @ v))))
+
+    def diff(h):
+        return (at(s0 + h) - 2.0 * at(s0) + at(s0 - h)) / h**2
+
+    return (4.0 * diff(1e-3 * s0) - diff(2e-3 * s0)) / 3.0
+
+
+@pytest.mark.parametrize("barrier", [False, True])
+def test_membrane_convexity_is_the_curvature_along_the_smallest_stretch(barrier):
+    """kappa against a central difference of the energy density along the deformation
+    g(s) = g (I + (s/s_1 - 1) v v^T A): the smallest stretch's fibre v (from scipy's
+    generalised eigensolver, v^T A v = 1) goes to s, the A-orthogonal fibre keeps its
+    stretch; the normaliser is the same difference from the unstressed state."""
+    from scipy.linalg import eigh
+
+    from pshell.analysis.strain import membrane_convexity
+
+    rng = np.random.default_rng(11)
+    n_on = 0
+    for _ in range(100):
+        qd, G, g = _random_point(rng, barrier)
+        Am, am = G.T @ G, g.T @ g
+        ev, vec = eigh(am, Am)
+        s1, v = np.sqrt(ev[0]), vec[:, 0]
+        d2, d0 = _curvature(qd, g, s1, v, Am), _curvature(qd, G, 1.0, v, Am)
+        r = np.linalg.det(am) / np.linalg.det(Am)
+        n_on += r < 0.8**2
+        got = membrane_convexity(qd, _metric(g))
+        assert got == pytest.approx(d2 / d0, rel=1e-6, abs=1e-6)  # roundoff ~1e-7
+    assert not barrier or 10 < n_on < 90        # both sides of the onset were met
+
+
+def test_membrane_convexity_of_uniform_strains():
+    """Saint Venant–Kirchhoff alone: (3 s^2 - 1)/2 under a uniaxial stretch s (any
+    stiffness), zero at 1/sqrt(3); a barrier onset of J0 >= 1/sqrt(3) keeps the uniaxial
+    compression convex."""
+    from pshell.analysis.strain import membrane_convexity, softened
+    from pshell.shell.kernels import QD_A, QD_CJ, QD_R0
+
+    rng = np.random.default_rng(5)
+    qd, _, _ = _random_point(rng, barrier=False)
+    qd[QD_A:QD_A + 3] = [1.0, 1.0, 0.0]
+    s = np.linspace(0.2, 1.0, 17)      # the smaller stretch (the lateral one is 1)
+    a = np.stack([s**2, np.ones_like(s), np.zeros_like(s)], axis=-1)
+    np.testing.assert_allclose(membrane_convexity(qd, a), (3 * s**2 - 1) / 2, atol=1e-13)
+    qd[QD_CJ], qd[QD_R0] = 0.6, 0.6**2
+    assert (membrane_convexity(qd, a) > 0).all()
+    assert softened(0.5) and not softened(0.6) and not softened(0.5, 0.1)
+    assert softened(0.9, -0.01)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("scale", [0.5, 0.7])
+def test_convexity_of_a_uniformly_scaled_sphere(comm, scale):
+    """A uniform scale s of the isotropic sphere: kappa = s^2 + (s^2 - 1)(1 + nu)/2 at
+    every point, so an equibiaxial compression softens below sqrt((1+nu)/(3+nu)) = 0.628,
+    before the uniaxial 1/sqrt(3); the barrier (J0 = 0.8, J = s^2) lifts it."""
+    from pshell.analysis.strain import convexity_min
+
+    model = make_model(comm, level=2)
+    nu = model.shell.nu
+    want = scale**2 + (scale**2 - 1.0) * (1.0 + nu) / 2.0
+    assert convexity_min(model, (scale - 1.0) * model.local.points) == pytest.approx(
+        want, abs=1e-10)
+    barred = make_model(comm, level=2, area_barrier=0.8)
+    assert convexity_min(barred, (scale - 1.0) * barred.local.points) > want + 0.5

@@ -19,6 +19,27 @@ refinement makes it worse: docs/sweeps.md, "Principal stretches").  The collapse
 
 For the 2 x 2 symmetric pencil ``(a, A)`` with ``M = A^{-1} a``:
 ``s_{1,2}^2 = (M_11 + M_22)/2 -+ sqrt((M_11 - M_22)^2/4 + M_12 M_21)``.
+
+The stretch alone does not decide the softening once the area barrier
+(``shell.area_barrier``) is on, nor where the other stretch is far from 1.
+:func:`membrane_convexity` does: the second derivative of the membrane energy
+density (with the barrier) along a uniaxial change of the smallest stretch,
+over its value in the unstressed state.  Along the smaller principal direction
+``v`` of the pencil (``v^T A v = 1``) the metric ``a(s) = a + (s^2 - s_1^2) P``,
+``P = (A v)(A v)^T``, changes that stretch to ``s`` and keeps the other
+principal stretch and direction; the strains move by ``(s^2 - s_1^2) p / 2``
+(``p = [P_11, P_22, P_12]``) and the area ratio ``r = det a / det A`` by
+``(s^2 - s_1^2) q`` exactly (``P`` has rank one), with
+``q = (a_11 P_22 + a_22 P_11 - 2 a_12 P_12) / det A``.  So, with the membrane
+stiffness ``C`` and force ``n = C e`` and the barrier ``g(r) = c (ln(r0/r)/2)^3``,
+
+``kappa = [s_1^2 p.C.p + n.p + 4 s_1^2 g''(r) q^2 + 2 g'(r) q] / p.C.p``,
+
+which for the Saint Venant–Kirchhoff law alone and a lateral stretch of 1 is
+``(3 s_1^2 - 1) / 2``: zero at the softening stretch.  ``kappa < 0`` means the
+energy is concave along that path (the law has softened there); ``kappa >= 0``
+is necessary for convexity, not sufficient (the barrier, for one, acts on the
+area only and is blind to a compression at constant area).
 """
 
 from __future__ import annotations
@@ -32,12 +53,91 @@ import numpy as np
 SVK_SOFTENING_STRETCH = 1.0 / math.sqrt(3.0)
 
 
-def softening_note(s_min: float) -> str:
-    """`` (below 0.577: the membrane law softens there)`` when ``s_min`` is below
-    :data:`SVK_SOFTENING_STRETCH`, else an empty string (for summaries)."""
-    if s_min < SVK_SOFTENING_STRETCH:
-        return f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
-    return ""
+def softening_note(s_min: float, kappa_min: float = math.nan) -> str:
+    """For summaries: why a state counts as softened (:func:`softened`), or an empty
+    string.  ``(below 0.577: the membrane law softens there)`` for results without
+    the convexity, ``(membrane convexity -0.12: the membrane law has softened)``
+    for those with it."""
+    if not softened(s_min, kappa_min):
+        return ""
+    if math.isfinite(kappa_min):
+        return f" (membrane convexity {kappa_min:.3g}: the membrane law has softened)"
+    return f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
+
+
+def softened(s_min: float, kappa_min: float = math.nan) -> bool:
+    """Whether a state's membrane law has softened: ``kappa_min < 0`` where the
+    convexity was recorded (:func:`membrane_convexity`), else ``s_min`` below
+    :data:`SVK_SOFTENING_STRETCH` (results written before it was recorded)."""
+    if math.isfinite(kappa_min):
+        return kappa_min < 0.0
+    return s_min < SVK_SOFTENING_STRETCH
+
+
+def membrane_convexity(qd: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Curvature of the membrane energy along the smallest principal stretch.
+
+    Parameters
+    ----------
+    qd : (..., QD_SIZE)
+        Quadrature data of :func:`pshell.shell.geometry.quadrature_data`: the
+        reference metric, the weighted membrane stiffness ``C`` and the barrier's
+        coefficient and onset.
+    a : (..., 3)
+        Current covariant metric ``[a_11, a_22, a_12]`` at the same points.
+
+    Returns
+    -------
+    (...)
+        ``kappa`` of the module's docstring (dimensionless: 1 in the unstressed
+        state; ``(3 s^2 - 1)/2`` for the Saint Venant–Kirchhoff law under a uniaxial
+        stretch ``s``; negative where the law has softened).
+    """
+    from pshell.shell.kernels import QD_A, QD_CJ, QD_CM, QD_R0
+
+    qd = np.asarray(qd, dtype=np.float64)
+    a = np.asarray(a, dtype=np.float64)
+    A = qd[..., QD_A:QD_A + 3]
+    s = principal_stretches(A, a)[..., 0]
+    det_A = A[..., 0] * A[..., 1] - A[..., 2] ** 2
+    # v solves (a - s^2 A) v = 0: a null vector of that 2 x 2 matrix, from its
+    # larger row (both rows vanish only for equal stretches, where any v serves)
+    m11, m22, m12 = (a[..., k] - s**2 * A[..., k] for k in range(3))
+    row1 = m11**2 + m12**2 >= m22**2 + m12**2
+    v1 = np.where(row1, -m12, m22)
+    v2 = np.where(row1, m11, -m12)
+    none = v1**2 + v2**2 <= 1e-28 * (a[..., 0] ** 2 + a[..., 1] ** 2)
+    v1, v2 = np.where(none, 1.0, v1), np.where(none, 0.0, v2)
+    norm = np.sqrt(A[..., 0] * v1**2 + 2.0 * A[..., 2] * v1 * v2 + A[..., 1] * v2**2)
+    w1 = (A[..., 0] * v1 + A[..., 2] * v2) / norm     # A v, A-normalised v
+    w2 = (A[..., 2] * v1 + A[..., 1] * v2) / norm
+    p = np.stack([w1 * w1, w2 * w2, w1 * w2], axis=-1)
+    C = qd[..., QD_CM:QD_CM + 9].reshape(*qd.shape[:-1], 3, 3)
+    eps = 0.5 * (a - A)
+    pCp = np.einsum("...i,...ij,...j", p, C, p)
+    top = s**2 * pCp + np.einsum("...i,...ij,...j", p, C, eps)
+    r = np.maximum((a[..., 0] * a[..., 1] - a[..., 2] ** 2) / det_A, 1e-30)
+    c = qd[..., QD_CJ]
+    on = (c != 0.0) & (r < qd[..., QD_R0])
+    L = np.where(on, 0.5 * np.log(np.where(on, qd[..., QD_R0], 1.0) / np.where(on, r, 1.0)),
+                 0.0)
+    d1 = -1.5 * c * L * L / r        # g'(r)
+    d2 = 1.5 * c * (L + L * L) / r**2   # g''(r)
+    q = (a[..., 0] * p[..., 1] + a[..., 1] * p[..., 0] - 2.0 * a[..., 2] * p[..., 2]) / det_A
+    return (top + 4.0 * s**2 * d2 * q * q + 2.0 * d1 * q) / pCp
+
+
+def convexity_min(model, u_local: np.ndarray) -> float:
+    """The smallest :func:`membrane_convexity` over the quadrature points of all cells
+    (collective; the same on every rank; nan when any rank meets a non-finite one)."""
+    from mpi4py import MPI
+
+    geo = model.tables.evaluate(model.local.points + u_local)
+    k = membrane_convexity(model.qd, surface_metric(geo))
+    mpi = model.comm.tompi4py()
+    if not mpi.allreduce(bool(np.isfinite(k).all()), op=MPI.LAND):
+        return math.nan
+    return mpi.allreduce(float(k.min()) if k.size else math.inf, op=MPI.MIN)
 
 
 def principal_stretches(A: np.ndarray, a: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from continuation.stable_path import JumpRecord, PathError, StablePath
-from pshell.analysis.strain import SVK_SOFTENING_STRETCH, softening_note, stretch_range
+from pshell.analysis.strain import convexity_min, softened, softening_note, stretch_range
 from pshell.config import RunConfig
 from pshell.io import total_wall_time
 from pshell.jobs import checkpoint
@@ -50,7 +50,8 @@ STEP_VARS = ("dV_over_V0", "pressure", "pressure_over_pci", "energy_membrane",
              "w_max",
              "min_gap_over_h", "min_gap_brute_over_h", "contact_area", "n_contact_pairs",
              "n_negative", "n_indentations", "ridge_corners", "elongation", "depth_max_over_h",
-             "stretch_min", "stretch_max", "newton_its", "factorizations", "jumped", "wall_s")
+             "stretch_min", "stretch_max", "membrane_convexity", "newton_its", "factorizations",
+             "jumped", "wall_s")
 JUMP_VARS = ("jump_dV_over_V0", "jump_dV_over_V0_last_stable", "jump_pressure_before_over_pci",
              "jump_pressure_after_over_pci", "jump_energy_before", "jump_energy_after",
              "jump_n_indentations_before", "jump_n_indentations_after", "jump_index_before",
@@ -90,6 +91,7 @@ class _Recorder:
         obs = self.problem.observe(point, mu)
         u_local = self.problem.asm.local_displacement(point)
         s_min, s_max = stretch_range(self.model, u_local)
+        kappa = convexity_min(self.model, u_local)
         x = self.shape(point, u_local)
         if self.X is None:
             return None
@@ -109,7 +111,7 @@ class _Recorder:
                "n_negative": 0, "n_indentations": m.n_indentations,
                "ridge_corners": m.ridge_corners, "elongation": m.elongation,
                "depth_max_over_h": m.as_dict().get("depth_max", 0.0) / self.h,
-               "stretch_min": s_min, "stretch_max": s_max,
+               "stretch_min": s_min, "stretch_max": s_max, "membrane_convexity": kappa,
                "newton_its": its, "factorizations": facts, "jumped": bool(jumped),
                "wall_s": time.perf_counter() - t0, "phase": m.phase}
         self.rows.append(row)
@@ -207,14 +209,16 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
                      n_ranks, t0, rank0, progress)
     except PathError as exc:
         stop_message = str(exc)
-        s_min, _ = stretch_range(model, problem.asm.local_displacement(driver.w))
-        if s_min < SVK_SOFTENING_STRETCH:
+        u_last = problem.asm.local_displacement(driver.w)
+        s_min, _ = stretch_range(model, u_last)
+        kappa = convexity_min(model, u_last)
+        if softened(s_min, kappa):
             # the usual cause of such a failure at these levels: say it where it shows
             stop_message += (f"; the last stable state has a principal stretch of {s_min:.2g} "
-                             f"(below {SVK_SOFTENING_STRETCH:.3f}, where the membrane law "
-                             "softens): an element has collapsed, at a fold sharper than the "
-                             "mesh or a strain concentration of the model (docs/sweeps.md, "
-                             "\"Principal stretches\")")
+                             f"and a membrane convexity of {kappa:.2g} (below 0: the membrane "
+                             "law has softened): an element has collapsed, at a fold sharper "
+                             "than the mesh or a strain concentration of the model "
+                             "(docs/sweeps.md, \"Principal stretches\")")
         log.warning("collapse stopped: %s", stop_message)
     stats = dict(vars(driver.stats))
     wall = time.perf_counter() - t0
@@ -364,6 +368,9 @@ def _dataset(rec: _Recorder, cfg: RunConfig, model, stats: dict, wall: float, fi
                  stretch_min_final=float(rows[-1].get("stretch_min", math.nan)),
                  stretch_max_final=float(rows[-1].get("stretch_max", math.nan)),
                  stretch_max_all=_nan_extreme(ds.stretch_max.values, np.nanmax),
+                 membrane_convexity_min_all=_nan_extreme(ds.membrane_convexity.values,
+                                                         np.nanmin),
+                 membrane_convexity_final=float(rows[-1].get("membrane_convexity", math.nan)),
                  contact_onset_dV_over_V0=float(x[np.argmax(ds.contact_area.values > 0)])
                  if (ds.contact_area.values > 0).any() else math.nan)
     attrs.update(provenance())
@@ -391,8 +398,10 @@ def format_partial(ds) -> str:
     if "jump_dV_over_V0" in ds:
         lines += _jump_lines(ds)
     lo = _nan_extreme(ds.stretch_min.values, np.nanmin) if "stretch_min" in ds else math.nan
+    kappa = (_nan_extreme(ds.membrane_convexity.values, np.nanmin)
+             if "membrane_convexity" in ds else math.nan)
     if math.isfinite(lo):
-        lines.append(f"  smallest principal stretch {lo:.3f}{softening_note(lo)}")
+        lines.append(f"  smallest principal stretch {lo:.3f}{softening_note(lo, kappa)}")
     return "\n".join(lines)
 
 
@@ -437,5 +446,5 @@ def format_collapse(ds) -> str:
     s_min = a.get("stretch_min_all", math.nan)
     if math.isfinite(s_min):
         lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}"
-                     f"{softening_note(s_min)}")
+                     f"{softening_note(s_min, a.get('membrane_convexity_min_all', math.nan))}")
     return "\n".join(lines)

@@ -29,7 +29,7 @@ import os
 
 import numpy as np
 
-from pshell.analysis.strain import SVK_SOFTENING_STRETCH
+from pshell.analysis.strain import SVK_SOFTENING_STRETCH, softened
 from pshell.errors import InputError
 
 GRID_DIMS = ("slenderness", "lam")
@@ -161,12 +161,13 @@ def grid(ds, selections: list[str] = ()):
 
 
 def _softened(ds) -> np.ndarray:
-    """Points whose final state is compressed past the membrane law's softening stretch
-    (False where unknown: sweeps merged before ``stretch_min_final`` existed)."""
-    if "stretch_min_final" not in ds:
-        return np.zeros(ds.status.shape, dtype=bool)
-    s = ds.stretch_min_final.values
-    return np.isfinite(s) & (s < SVK_SOFTENING_STRETCH)
+    """Points whose final state has a softened membrane law (:func:`softened`: the
+    convexity where recorded, else the stretch; False where neither is known)."""
+    nan = np.full(ds.status.shape, np.nan)
+    s = ds.stretch_min_final.values if "stretch_min_final" in ds else nan
+    k = ds.membrane_convexity_final.values if "membrane_convexity_final" in ds else nan
+    with np.errstate(invalid="ignore"):     # NaN (unknown) compares as not softened
+        return np.vectorize(softened, otypes=[bool])(s, k)
 
 
 def _notes(ds) -> np.ndarray:
@@ -268,8 +269,8 @@ def plot_phase(ds, path: str) -> None:
                               label="open: transient"))
     if "softened" in seen:
         handles.append(Line2D([], [], ls="none", marker="o", ms=10, mew=1.2, color="0.35",
-                              mfc="none", label=f"ring: stretch < {SVK_SOFTENING_STRETCH:.2f}\n"
-                              "(membrane law softened)"))
+                              mfc="none", label=f"ring: membrane law softened\n"
+                              f"(stretch < {SVK_SOFTENING_STRETCH:.2f} or convexity < 0)"))
     for n, c in (("failed", "C3"), ("missing", "0.6")):
         if n in seen:
             handles.append(Line2D([], [], ls="none", marker="x", ms=8, mew=2, color=c, label=n))
@@ -403,7 +404,7 @@ def plot_gallery(ds, path: str, folder: str) -> None:
             if notes[i, j]:
                 label += f"\n{notes[i, j]}"
             if soft[i, j]:
-                label += f"\nstretch {float(ds.stretch_min_final.values[i, j]):.2f} < 1/√3"
+                label += f"\nstretch {float(ds.stretch_min_final.values[i, j]):.2f}, softened"
             ax.text2D(0.5, 0.0, label, fontsize=7, ha="center", va="bottom",
                       transform=ax.transAxes)
         else:

@@ -26,6 +26,10 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``stretch_min_final``      smallest principal stretch of the final state (for points run
                            before, added from their final shape by
                            ``scripts/point_stretches.py --write``)
+``membrane_convexity_final``  the smallest membrane convexity of the final state
+                           (:func:`pshell.analysis.strain.membrane_convexity`; below 0:
+                           the membrane law has softened; NaN for points run before it
+                           was recorded, which are judged by their stretch)
 ``final_dV_over_V0``, ``final_pressure_over_pci``  the last state
 ``contact_range_over_h``   range of the contact penalty / h (mesh dependent)
 ``mesh_level``, ``p_ci``, ``pogorelov_scale``  known for every point (from its config)
@@ -53,6 +57,7 @@ import os
 import numpy as np
 
 from pshell.analysis.strain import SVK_SOFTENING_STRETCH
+from pshell.analysis.strain import softened as softened_state
 from pshell.errors import InputError
 from pshell.io import total_wall_time
 from pshell.sweeps.dataset import axis_coords, mark_status, status_var, sweep_attrs
@@ -90,6 +95,9 @@ FLOATS = {
                         "smallest principal stretch of the mid-surface over the run"),
     "stretch_min_final": ("stretch_min_final", "1",
                           "smallest principal stretch of the mid-surface, final state"),
+    "membrane_convexity_final": ("membrane_convexity_final", "1",
+                                 "smallest membrane convexity (below 0: softened), "
+                                 "final state"),
     "contact_range_over_h": ("contact_range_over_h", "1", "contact penalty range / h"),
     "wall_time_s": ("wall_time_s", "s", "wall time of the run, all its sessions"),
 }
@@ -319,7 +327,7 @@ def format_collapse_sweep(ds) -> str:
                  f"{'wall s':>7}")
     names = ("status", "phase", "ridge_corners", "max_indentations", "beta", "beta_stderr",
              "first_jump_dV_over_V0", "p_c_over_pci", "stretch_min_final", "mesh_level",
-             "wall_time_s")
+             "wall_time_s", "membrane_convexity_final")
     softened = False
     # a sweep merged before a variable existed shows "-" there
     v = {k: ds[k].values if k in ds else np.full(ds.status.shape, np.nan) for k in names}
@@ -341,7 +349,7 @@ def format_collapse_sweep(ds) -> str:
             most = v["max_indentations"][idx]
             most = int(most) if np.isfinite(most) and most >= 0 else "-"
             s_min = v["stretch_min_final"][idx]
-            soft = bool(s_min < SVK_SOFTENING_STRETCH)
+            soft = softened_state(s_min, v["membrane_convexity_final"][idx])
             softened |= soft
             row += (f" {v['phase'][idx]:>8} {n if n >= 0 else '-':>3} {most:>4} {beta:>17} "
                     f"{_num(v['first_jump_dV_over_V0'][idx], '.5f'):>14} "
@@ -352,9 +360,9 @@ def format_collapse_sweep(ds) -> str:
         row += f" {int(v['mesh_level'][idx]):>5} {_num(v['wall_time_s'][idx], '.0f'):>7}"
         lines.append(row)
     if softened:
-        lines.append(f"  ! smallest principal stretch of the final state below "
-                     f"{SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there "
-                     "(docs/sweeps.md, \"Principal stretches\")")
+        lines.append(f"  ! final state softened: smallest principal stretch below "
+                     f"{SVK_SOFTENING_STRETCH:.3f}, or a membrane convexity below 0 where "
+                     "it was recorded (docs/sweeps.md, \"Principal stretches\")")
     if missing:
         lines.append(f"  missing ({', '.join(_label(d) for d in dims[1:]) or 'point'}):")
         lines += [f"    {k}: {', '.join(r for r in rest if r) or 'all'}"
