@@ -1,14 +1,16 @@
 """Compare collapse runs (finished Datasets or checkpoint summaries) at given volumes.
 
     python scripts/compare_levels.py LABEL=RUN.nc [LABEL=RUN.nc ...] --at 0.1 0.2 0.3 \
-        [--jumps 3] [--out table.json]
+        [--jumps 3] [--interpolate] [--out table.json]
 
 For each run and each reduced volume ``x`` (ΔV/V₀) it prints the last stable state
 recorded at or below ``x`` (states are not interpolated: a jump may lie between two
 records): its ΔV/V₀, p/p_ci, total energy U/(E R³) and smallest principal stretch, and
 the smallest stretch of all states up to ``x``; then the first ``--jumps`` jumps
-(ΔV/V₀, p/p_ci before and after).  ``--out`` writes the same numbers as JSON, with the
-provenance attributes of each file.
+(ΔV/V₀, p/p_ci before and after).  ``--interpolate``: p and U at ``x`` itself, linear
+between the two records around it when the later one is no jump's landing (else the
+record below, as without it), and each run's relative difference to the first one.
+``--out`` writes the same numbers as JSON, with the provenance attributes of each file.
 """
 
 from __future__ import annotations
@@ -24,18 +26,29 @@ PROVENANCE = ("git_commit", "command_line", "checkpoint_date_utc", "date_utc", "
               "mpi_ranks", "source", "partial")
 
 
-def state_at(ds: xr.Dataset, x: float) -> dict | None:
-    """The last record at or below ``x`` and the running smallest stretch."""
+def state_at(ds: xr.Dataset, x: float, interpolate: bool = False) -> dict | None:
+    """The last record at or below ``x`` and the running smallest stretch; with
+    ``interpolate`` p and U linear to ``x`` between it and the next record, unless
+    that one landed from a jump (``interpolated`` says which)."""
     dv = ds["dV_over_V0"].values
     idx = np.nonzero(dv <= x + 1e-12)[0]
     if idx.size == 0 or dv.max() < x - 1e-12:
         return None
     i = int(idx[-1])
     smin = ds["stretch_min"].values if "stretch_min" in ds else np.full(dv.shape, np.nan)
-    return {"dV_over_V0": float(dv[i]), "pressure_over_pci": float(ds["pressure_over_pci"][i]),
-            "energy_total": float(ds["energy_total"][i]), "stretch_min": float(smin[i]),
-            "stretch_min_so_far": (float(np.nanmin(smin[: i + 1]))
-                                   if np.isfinite(smin[: i + 1]).any() else float("nan"))}
+    p, u = ds["pressure_over_pci"].values, ds["energy_total"].values
+    out = {"dV_over_V0": float(dv[i]), "pressure_over_pci": float(p[i]),
+           "energy_total": float(u[i]), "stretch_min": float(smin[i]),
+           "stretch_min_so_far": (float(np.nanmin(smin[: i + 1]))
+                                  if np.isfinite(smin[: i + 1]).any() else float("nan")),
+           "interpolated": False}
+    if (interpolate and i + 1 < dv.size and dv[i] < x - 1e-12
+            and not bool(ds["jumped"].values[i + 1])):
+        t = (x - dv[i]) / (dv[i + 1] - dv[i])
+        out.update(dV_over_V0=x, pressure_over_pci=float((1 - t) * p[i] + t * p[i + 1]),
+                   energy_total=float((1 - t) * u[i] + t * u[i + 1]), interpolated=True,
+                   record_spacing=float(dv[i + 1] - dv[i]))
+    return out
 
 
 def jumps(ds: xr.Dataset, n: int) -> list[dict]:
@@ -52,6 +65,8 @@ def main() -> None:
     ap.add_argument("runs", nargs="+", help="LABEL=PATH")
     ap.add_argument("--at", type=float, nargs="+", required=True)
     ap.add_argument("--jumps", type=int, default=3)
+    ap.add_argument("--interpolate", action="store_true",
+                    help="p and U at each --at value (linear between records)")
     ap.add_argument("--out")
     args = ap.parse_args()
     table = {}
@@ -62,17 +77,26 @@ def main() -> None:
         table[label] = {"file": os.path.relpath(path),
                         "provenance": {k: ds.attrs[k] for k in PROVENANCE if k in ds.attrs},
                         "last_dV_over_V0": float(ds["dV_over_V0"].max()),
-                        "at": {f"{x:g}": state_at(ds, x) for x in args.at},
+                        "at": {f"{x:g}": state_at(ds, x, args.interpolate) for x in args.at},
                         "jumps": jumps(ds, args.jumps)}
+    ref = next(iter(table.values()))
     for label, t in table.items():
         print(f"{label}: {t['file']} (to dV/V0 = {t['last_dV_over_V0']:.4f})")
         for x, s in t["at"].items():
             if s is None:
                 print(f"  {x:>5}: not reached")
                 continue
-            print(f"  {x:>5}: state at {s['dV_over_V0']:.4f}  p/p_ci {s['pressure_over_pci']:.4f}"
-                  f"  U {s['energy_total']:.4e}  stretch {s['stretch_min']:.4f}"
-                  f"  (smallest so far {s['stretch_min_so_far']:.4f})")
+            how = "at" if s["interpolated"] else "state at"
+            line = (f"  {x:>5}: {how} {s['dV_over_V0']:.4f}  p/p_ci {s['pressure_over_pci']:.5f}"
+                    f"  U {s['energy_total']:.5e}  stretch {s['stretch_min']:.4f}"
+                    f"  (smallest so far {s['stretch_min_so_far']:.4f})")
+            r = ref["at"][x]
+            if args.interpolate and t is not ref and r is not None:
+                s["p_rel_to_first"] = s["pressure_over_pci"] / r["pressure_over_pci"] - 1.0
+                s["U_rel_to_first"] = s["energy_total"] / r["energy_total"] - 1.0
+                line += (f"  p {100 * s['p_rel_to_first']:+.2f} %, U "
+                         f"{100 * s['U_rel_to_first']:+.2f} % against the first")
+            print(line)
         for k, j in enumerate(t["jumps"], 1):
             print(f"  jump {k}: dV/V0 {j['dV_over_V0']:.5f}  p/p_ci {j['p_before_over_pci']:.4f}"
                   f" -> {j['p_after_over_pci']:.4f}")

@@ -116,9 +116,10 @@ class _Recorder:
                "wall_s": time.perf_counter() - t0, "phase": m.phase}
         self.rows.append(row)
         log.info("dV/V0 = %.6f  p/p_ci = %.5f  U = %.4e  contact %.2e  dimples %d (%s)  "
-                 "gap %.3g h  stretch %.3f  its %d  fact %d", row["dV_over_V0"],
-                 row["pressure_over_pci"], row["energy_total"], row["energy_contact"],
-                 row["n_indentations"], row["phase"], row["min_gap_over_h"], s_min, its, facts)
+                 "gap %.3g h  stretch %.3f  convexity %.3f  its %d  fact %d",
+                 row["dV_over_V0"], row["pressure_over_pci"], row["energy_total"],
+                 row["energy_contact"], row["n_indentations"], row["phase"],
+                 row["min_gap_over_h"], s_min, kappa, its, facts)
         return row
 
 
