@@ -158,6 +158,92 @@ def test_membrane_convexity_of_uniform_strains():
     assert softened(0.9, -0.01)
 
 
+def test_softening_is_judged_per_step():
+    """A run resumed across the change records the convexity on its later steps only:
+    each step is judged by its convexity where recorded, else by its stretch."""
+    from pshell.analysis.strain import softened, softening_note
+
+    nan = np.nan
+    np.testing.assert_array_equal(softened([0.5, 0.5, 0.9, nan], [nan, 0.3, -0.1, nan]),
+                                  [True, False, True, False])
+    assert "below 0.577" in softening_note([0.5, 0.9], [nan, 0.2])
+    assert softening_note([0.5, 0.9], [0.3, 0.2]) == ""
+    assert "convexity -0.1" in softening_note([0.9, 0.5], [-0.1, nan])
+    assert softening_note(0.7) == "" and "below" in softening_note(0.5)
+
+
+def test_membrane_convexity_from_the_kernels_force_and_stiffness():
+    """kappa = [s_1^2 p.(C + K_b).p + (C e + n_b).p] / p.C.p with the barrier's force n_b
+    and stiffness K_b from the energy kernel itself (not a re-implementation), at random
+    points on both sides of the barrier's onset."""
+    from scipy.linalg import eigh
+
+    from pshell.analysis.strain import membrane_convexity
+    from pshell.shell.kernels import QD_A, QD_CM, _area_barrier
+
+    rng = np.random.default_rng(23)
+    for _ in range(50):
+        qd, G, g = _random_point(rng, barrier=True)
+        Am, am = G.T @ G, g.T @ g
+        ev, vec = eigh(am, Am)
+        w = Am @ vec[:, 0]
+        p = np.array([w[0] ** 2, w[1] ** 2, w[0] * w[1]])
+        C = qd[QD_CM:QD_CM + 9].reshape(3, 3)
+        e = 0.5 * (_metric(g) - qd[QD_A:QD_A + 3])
+        n, K = C @ e, C.copy()
+        _area_barrier(qd, e, n, K)
+        want = (ev[0] * p @ K @ p + n @ p) / (p @ C @ p)
+        assert membrane_convexity(qd, _metric(g)) == pytest.approx(want, rel=1e-10, abs=1e-12)
+
+
+@pytest.mark.parametrize("s1", [1e-2, 1e-4])
+def test_convexity_and_stretch_of_a_crushed_element(s1):
+    """A fibre crushed to s_1 (lateral stretch 1, rotated off the coordinate lines) with
+    the barrier on: the stretch and the closed form s_1^2 + (s_1^2 - 1)/2 + 3 c (2L + L^2)
+    / (s_1^2 p.C.p), L = ln(r0 / s_1^2)/2, to the metric's round-off (~1e-16 / s_1^2
+    relative: measured 1e-12 and 2e-8)."""
+    from pshell.analysis.strain import membrane_convexity, principal_stretches
+    from pshell.shell.kernels import QD_A, QD_CJ, QD_CM, QD_R0
+
+    qd, _, _ = _random_point(np.random.default_rng(3), barrier=True)
+    qd[QD_A:QD_A + 3] = [1.0, 1.0, 0.0]
+    t = 0.3
+    v = np.array([np.cos(t), np.sin(t)])
+    m = np.eye(2) + (s1**2 - 1.0) * np.outer(v, v)
+    a = np.array([m[0, 0], m[1, 1], m[0, 1]])
+    p = np.array([v[0] ** 2, v[1] ** 2, v[0] * v[1]])
+    pCp = p @ qd[QD_CM:QD_CM + 9].reshape(3, 3) @ p
+    L = 0.5 * np.log(qd[QD_R0] / s1**2)
+    want = s1**2 + 0.5 * (s1**2 - 1.0) + 3.0 * qd[QD_CJ] * (2 * L + L * L) / (s1**2 * pCp)
+    assert principal_stretches(qd[QD_A:QD_A + 3], a) == pytest.approx([s1, 1.0], rel=1e-7)
+    assert membrane_convexity(qd, a) == pytest.approx(want, rel=1e-7)
+
+
+def test_convexity_of_equal_stretches_is_the_smallest_over_directions():
+    """Equal stretches (a = s^2 A): every direction is principal, and for an anisotropic
+    C kappa along the fibre t, s^2 + (s^2 - 1)/2 p.C.[1, 1, 0] / p.C.p (A = I), depends
+    on t; membrane_convexity gives its minimum over t (against a fine scan), also where
+    round-off splits the stretches by 1e-12."""
+    from pshell.analysis.strain import membrane_convexity
+    from pshell.shell.kernels import QD_A, QD_CM
+
+    qd, _, _ = _random_point(np.random.default_rng(7), barrier=False)
+    qd[QD_A:QD_A + 3] = [1.0, 1.0, 0.0]
+    C = np.array([[4.0, 0.3, 0.6], [0.3, 1.0, -0.2], [0.6, -0.2, 0.45]])
+    qd[QD_CM:QD_CM + 9] = C.ravel()
+    s = 0.6
+    t = np.linspace(0.0, np.pi, 20001)
+    p = np.stack([np.cos(t) ** 2, np.sin(t) ** 2, np.cos(t) * np.sin(t)], axis=-1)
+    scan = s**2 + 0.5 * (s**2 - 1.0) * (p @ C @ [1.0, 1.0, 0.0]) / np.einsum(
+        "ti,ij,tj->t", p, C, p)
+    assert scan.max() - scan.min() > 0.05 and scan.min() < min(scan[0], scan[10000]) - 0.02
+    for a in ([s**2, s**2, 0.0], [s**2 * (1 + 1e-12), s**2, 0.0]):
+        got = membrane_convexity(qd, np.array(a))
+        # two parabolic refinements of 24 samples: ~2e-7 here, against a spread of
+        # kappa over the directions of > 0.05 and a minimum 0.02 below the axes'
+        assert got == pytest.approx(scan.min(), abs=1e-6)
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("scale", [0.5, 0.7])
 def test_convexity_of_a_uniformly_scaled_sphere(comm, scale):

@@ -30,13 +30,21 @@ over its value in the unstressed state.  Along the smaller principal direction
 principal stretch and direction; the strains move by ``(s^2 - s_1^2) p / 2``
 (``p = [P_11, P_22, P_12]``) and the area ratio ``r = det a / det A`` by
 ``(s^2 - s_1^2) q`` exactly (``P`` has rank one), with
-``q = (a_11 P_22 + a_22 P_11 - 2 a_12 P_12) / det A``.  So, with the membrane
-stiffness ``C`` and force ``n = C e`` and the barrier ``g(r) = c (ln(r0/r)/2)^3``,
+``q = (a_11 P_22 + a_22 P_11 - 2 a_12 P_12) / det A = s_2^2`` (since
+``a^{-1} A v = v / s_1^2``).  So, with the membrane stiffness ``C`` and force
+``n = C e`` and the barrier ``g(r) = c (ln(r0/r)/2)^3`` (``L = ln(r0/r)/2``),
 
-``kappa = [s_1^2 p.C.p + n.p + 4 s_1^2 g''(r) q^2 + 2 g'(r) q] / p.C.p``,
+``kappa = [s_1^2 p.C.p + n.p + 4 s_1^2 g''(r) q^2 + 2 g'(r) q] / p.C.p
+        = [s_1^2 p.C.p + n.p + 3 c (2 L + L^2) / s_1^2] / p.C.p``,
 
-which for the Saint Venant–Kirchhoff law alone and a lateral stretch of 1 is
-``(3 s_1^2 - 1) / 2``: zero at the softening stretch.  ``kappa < 0`` means the
+the barrier's part being >= 0 in that second form (evaluated so, with
+``s_1^2 = r / s_2^2``).  For a crushed element ``s_1^2`` is known from the metric
+only to its round-off, ~1e-16 / s_1^2 relative.  For the Saint Venant–Kirchhoff law
+alone and a lateral stretch of 1 it is ``(3 s_1^2 - 1) / 2`` for any ``C``: zero at
+the softening stretch; under an equibiaxial compression ``s`` of an isotropic
+``C`` (Poisson ratio ``nu``) ``s^2 + (s^2 - 1)(1 + nu)/2``.  Where the stretches
+are equal every direction is principal, and ``kappa`` is the smallest over a few
+of them.  ``kappa < 0`` means the
 energy is concave along that path (the law has softened there); ``kappa >= 0``
 is necessary for convexity, not sufficient (the barrier, for one, acts on the
 area only and is blind to a compression at constant area).
@@ -53,25 +61,44 @@ import numpy as np
 SVK_SOFTENING_STRETCH = 1.0 / math.sqrt(3.0)
 
 
-def softening_note(s_min: float, kappa_min: float = math.nan) -> str:
-    """For summaries: why a state counts as softened (:func:`softened`), or an empty
-    string.  ``(below 0.577: the membrane law softens there)`` for results without
-    the convexity, ``(membrane convexity -0.12: the membrane law has softened)``
-    for those with it."""
-    if not softened(s_min, kappa_min):
+def softened(s_min, kappa_min=math.nan):
+    """Whether a state's membrane law has softened: ``kappa_min < 0`` where the
+    convexity was recorded (:func:`membrane_convexity`), else ``s_min`` below
+    :data:`SVK_SOFTENING_STRETCH` (results written before it was recorded); False
+    where neither is known (NaN).  Scalars give a bool, arrays (per step, per
+    sweep point; broadcast) a bool array."""
+    s = np.asarray(s_min, dtype=np.float64)
+    k = np.asarray(kappa_min, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        out = np.where(np.isfinite(k), k < 0.0, s < SVK_SOFTENING_STRETCH)
+    return bool(out) if out.ndim == 0 else out
+
+
+def softening_note(stretch, kappa=math.nan) -> str:
+    """For summaries: why a state, or any of a run's steps, counts as softened
+    (:func:`softened`, judged per entry of ``stretch`` and ``kappa``, so that a run
+    resumed across the change is judged by its stretch before and its convexity
+    after), or an empty string.  ``(membrane convexity -0.12: the membrane law has
+    softened)`` where the convexity decided, else ``(below 0.577: the membrane law
+    softens there)``."""
+    s = np.atleast_1d(np.asarray(stretch, dtype=np.float64))
+    k = np.broadcast_to(np.atleast_1d(np.asarray(kappa, dtype=np.float64)), s.shape)
+    soft = np.atleast_1d(softened(s, k))
+    if not soft.any():
         return ""
-    if math.isfinite(kappa_min):
-        return f" (membrane convexity {kappa_min:.3g}: the membrane law has softened)"
+    by_kappa = soft & np.isfinite(k)
+    if by_kappa.any():
+        return (f" (membrane convexity {float(k[by_kappa].min()):.3g}: the membrane law has "
+                "softened)")
     return f" (below {SVK_SOFTENING_STRETCH:.3f}: the membrane law softens there)"
 
 
-def softened(s_min: float, kappa_min: float = math.nan) -> bool:
-    """Whether a state's membrane law has softened: ``kappa_min < 0`` where the
-    convexity was recorded (:func:`membrane_convexity`), else ``s_min`` below
-    :data:`SVK_SOFTENING_STRETCH` (results written before it was recorded)."""
-    if math.isfinite(kappa_min):
-        return kappa_min < 0.0
-    return s_min < SVK_SOFTENING_STRETCH
+#: relative gap ``(s_2^2 - s_1^2) / s_2^2`` below which the two principal stretches
+#: count as equal: the smaller direction is then round-off, and the convexity is the
+#: smallest over all directions (:data:`EQUAL_STRETCH_ANGLES` over half a turn, refined
+#: by a parabola through the smallest and its neighbours)
+EQUAL_STRETCH_GAP = 1e-8
+EQUAL_STRETCH_ANGLES = 24
 
 
 def membrane_convexity(qd: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -91,40 +118,76 @@ def membrane_convexity(qd: np.ndarray, a: np.ndarray) -> np.ndarray:
     (...)
         ``kappa`` of the module's docstring (dimensionless: 1 in the unstressed
         state; ``(3 s^2 - 1)/2`` for the Saint Venant–Kirchhoff law under a uniaxial
-        stretch ``s``; negative where the law has softened).
+        stretch ``s``; negative where the law has softened).  Where the two
+        stretches are equal (:data:`EQUAL_STRETCH_GAP`) every direction is a
+        principal one and ``kappa`` is the smallest over them (it depends on the
+        direction for an orthotropic ``C``).
     """
     from pshell.shell.kernels import QD_A, QD_CJ, QD_CM, QD_R0
 
     qd = np.asarray(qd, dtype=np.float64)
     a = np.asarray(a, dtype=np.float64)
     A = qd[..., QD_A:QD_A + 3]
-    s = principal_stretches(A, a)[..., 0]
     det_A = A[..., 0] * A[..., 1] - A[..., 2] ** 2
-    # v solves (a - s^2 A) v = 0: a null vector of that 2 x 2 matrix, from its
-    # larger row (both rows vanish only for equal stretches, where any v serves)
-    m11, m22, m12 = (a[..., k] - s**2 * A[..., k] for k in range(3))
-    row1 = m11**2 + m12**2 >= m22**2 + m12**2
-    v1 = np.where(row1, -m12, m22)
-    v2 = np.where(row1, m11, -m12)
-    none = v1**2 + v2**2 <= 1e-28 * (a[..., 0] ** 2 + a[..., 1] ** 2)
-    v1, v2 = np.where(none, 1.0, v1), np.where(none, 0.0, v2)
-    norm = np.sqrt(A[..., 0] * v1**2 + 2.0 * A[..., 2] * v1 * v2 + A[..., 1] * v2**2)
-    w1 = (A[..., 0] * v1 + A[..., 2] * v2) / norm     # A v, A-normalised v
-    w2 = (A[..., 2] * v1 + A[..., 1] * v2) / norm
-    p = np.stack([w1 * w1, w2 * w2, w1 * w2], axis=-1)
+    r = np.maximum((a[..., 0] * a[..., 1] - a[..., 2] ** 2) / det_A, 1e-30)
+    s2sq = np.maximum(principal_stretches(A, a)[..., 1] ** 2, 1e-300)
+    s1sq = r / s2sq
     C = qd[..., QD_CM:QD_CM + 9].reshape(*qd.shape[:-1], 3, 3)
     eps = 0.5 * (a - A)
-    pCp = np.einsum("...i,...ij,...j", p, C, p)
-    top = s**2 * pCp + np.einsum("...i,...ij,...j", p, C, eps)
-    r = np.maximum((a[..., 0] * a[..., 1] - a[..., 2] ** 2) / det_A, 1e-30)
+    # the barrier's part, 4 s1^2 g'' q^2 + 2 g' q with q = s2^2 (P has rank one and
+    # a^{-1} A v = v / s1^2), is 3 c (2 L + L^2) / s1^2 in any principal direction
     c = qd[..., QD_CJ]
     on = (c != 0.0) & (r < qd[..., QD_R0])
     L = np.where(on, 0.5 * np.log(np.where(on, qd[..., QD_R0], 1.0) / np.where(on, r, 1.0)),
                  0.0)
-    d1 = -1.5 * c * L * L / r        # g'(r)
-    d2 = 1.5 * c * (L + L * L) / r**2   # g''(r)
-    q = (a[..., 0] * p[..., 1] + a[..., 1] * p[..., 0] - 2.0 * a[..., 2] * p[..., 2]) / det_A
-    return (top + 4.0 * s**2 * d2 * q * q + 2.0 * d1 * q) / pCp
+    barrier = 3.0 * c * (2.0 * L + L * L) / s1sq
+
+    def along(v1, v2):
+        # v A-normalised; P = (A v)(A v)^T
+        norm = np.sqrt(A[..., 0] * v1**2 + 2.0 * A[..., 2] * v1 * v2 + A[..., 1] * v2**2)
+        w1 = (A[..., 0] * v1 + A[..., 2] * v2) / norm
+        w2 = (A[..., 2] * v1 + A[..., 1] * v2) / norm
+        p = np.stack([w1 * w1, w2 * w2, w1 * w2], axis=-1)
+        pCp = np.einsum("...i,...ij,...j", p, C, p)
+        return (s1sq * pCp + np.einsum("...i,...ij,...j", p, C, eps) + barrier) / pCp
+
+    # v solves (a - s1^2 A) v = 0: a null vector of that 2 x 2 matrix, from its
+    # larger row
+    m11, m22, m12 = (a[..., k] - s1sq * A[..., k] for k in range(3))
+    row1 = m11**2 + m12**2 >= m22**2 + m12**2
+    v1 = np.where(row1, -m12, m22)
+    v2 = np.where(row1, m11, -m12)
+    equal = (s2sq - s1sq <= EQUAL_STRETCH_GAP * s2sq) | (v1**2 + v2**2 == 0.0)
+    kappa = along(np.where(equal, 1.0, v1), np.where(equal, 0.0, v2))
+    if equal.any():
+        # an A-orthonormal basis (e, f) of the tangent plane, directions cos(t) e +
+        # sin(t) f over half a turn (kappa has period pi in t), and a parabola through
+        # the smallest sample and its two neighbours for the minimum between samples
+        e1 = 1.0 / np.sqrt(A[..., 0])
+        f1 = -A[..., 2] / np.sqrt(A[..., 0] * det_A)
+        f2 = A[..., 0] / np.sqrt(A[..., 0] * det_A)
+
+        def at(t):
+            return along(np.cos(t) * e1 + np.sin(t) * f1, np.sin(t) * f2)
+
+        n = EQUAL_STRETCH_ANGLES
+        dt = np.pi / n
+        ks = np.stack([at(i * dt) for i in range(n)])
+        i0 = np.argmin(ks, axis=0)
+        k0, km, kp = (np.take_along_axis(ks, ((i0 + d) % n)[None], axis=0)[0]
+                      for d in (0, -1, 1))
+        curv = km - 2.0 * k0 + kp
+        shift = np.where(curv > 0.0, 0.5 * (km - kp) / np.where(curv > 0.0, curv, 1.0), 0.0)
+        t0 = (i0 + np.clip(shift, -1.0, 1.0)) * dt
+        # once more on a quarter of the spacing: the error of the first vertex
+        # (~1e-3 of the range of kappa over t for 24 angles) falls by ~4^4
+        h = 0.25 * dt
+        k0, km, kp = at(t0), at(t0 - h), at(t0 + h)
+        curv = km - 2.0 * k0 + kp
+        shift = np.where(curv > 0.0, 0.5 * (km - kp) / np.where(curv > 0.0, curv, 1.0), 0.0)
+        best = np.minimum(np.minimum(k0, ks.min(axis=0)), at(t0 + np.clip(shift, -1.0, 1.0) * h))
+        kappa = np.where(equal, best, kappa)
+    return kappa
 
 
 def convexity_min(model, u_local: np.ndarray) -> float:

@@ -35,7 +35,13 @@ import numpy as np
 from petsc4py import PETSc
 
 from continuation.stable_path import JumpRecord, PathError, StablePath
-from pshell.analysis.strain import convexity_min, softened, softening_note, stretch_range
+from pshell.analysis.strain import (
+    SVK_SOFTENING_STRETCH,
+    convexity_min,
+    softened,
+    softening_note,
+    stretch_range,
+)
 from pshell.config import RunConfig
 from pshell.io import total_wall_time
 from pshell.jobs import checkpoint
@@ -215,10 +221,13 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
         kappa = convexity_min(model, u_last)
         if softened(s_min, kappa):
             # the usual cause of such a failure at these levels: say it where it shows
+            why = (f"a membrane convexity of {kappa:.2g} (below 0: the membrane law has "
+                   "softened)" if math.isfinite(kappa) else
+                   f"no membrane convexity (below {SVK_SOFTENING_STRETCH:.3f} the membrane "
+                   "law softens)")
             stop_message += (f"; the last stable state has a principal stretch of {s_min:.2g} "
-                             f"and a membrane convexity of {kappa:.2g} (below 0: the membrane "
-                             "law has softened): an element has collapsed, at a fold sharper "
-                             "than the mesh or a strain concentration of the model "
+                             f"and {why}: an element has collapsed, at a fold sharper than "
+                             "the mesh or a strain concentration of the model "
                              "(docs/sweeps.md, \"Principal stretches\")")
         log.warning("collapse stopped: %s", stop_message)
     stats = dict(vars(driver.stats))
@@ -398,12 +407,18 @@ def format_partial(ds) -> str:
              f"{a.get('stats_factorizations', '?')} factorisations"]
     if "jump_dV_over_V0" in ds:
         lines += _jump_lines(ds)
-    lo = _nan_extreme(ds.stretch_min.values, np.nanmin) if "stretch_min" in ds else math.nan
-    kappa = (_nan_extreme(ds.membrane_convexity.values, np.nanmin)
-             if "membrane_convexity" in ds else math.nan)
-    if math.isfinite(lo):
-        lines.append(f"  smallest principal stretch {lo:.3f}{softening_note(lo, kappa)}")
+    if "stretch_min" in ds:
+        lo = _nan_extreme(ds.stretch_min.values, np.nanmin)
+        if math.isfinite(lo):
+            lines.append(f"  smallest principal stretch {lo:.3f}{_step_softening(ds)}")
     return "\n".join(lines)
+
+
+def _step_softening(ds) -> str:
+    """:func:`softening_note` over a collapse Dataset's steps (each judged by its
+    convexity where recorded, else by its stretch: a run resumed across the change)."""
+    kappa = ds.membrane_convexity.values if "membrane_convexity" in ds else math.nan
+    return softening_note(ds.stretch_min.values, kappa)
 
 
 def _jump_lines(ds) -> list[str]:
@@ -446,6 +461,7 @@ def format_collapse(ds) -> str:
                  f"{a['min_gap_brute_over_h_all']:.3f} h")
     s_min = a.get("stretch_min_all", math.nan)
     if math.isfinite(s_min):
-        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}"
-                     f"{softening_note(s_min, a.get('membrane_convexity_min_all', math.nan))}")
+        note = (_step_softening(ds) if "stretch_min" in ds else
+                softening_note(s_min, a.get("membrane_convexity_min_all", math.nan)))
+        lines.append(f"  principal stretches {s_min:.3f} to {a['stretch_max_all']:.3f}{note}")
     return "\n".join(lines)

@@ -166,8 +166,7 @@ def _softened(ds) -> np.ndarray:
     nan = np.full(ds.status.shape, np.nan)
     s = ds.stretch_min_final.values if "stretch_min_final" in ds else nan
     k = ds.membrane_convexity_final.values if "membrane_convexity_final" in ds else nan
-    with np.errstate(invalid="ignore"):     # NaN (unknown) compares as not softened
-        return np.vectorize(softened, otypes=[bool])(s, k)
+    return softened(s, k)
 
 
 def _notes(ds) -> np.ndarray:
@@ -269,8 +268,9 @@ def plot_phase(ds, path: str) -> None:
                               label="open: transient"))
     if "softened" in seen:
         handles.append(Line2D([], [], ls="none", marker="o", ms=10, mew=1.2, color="0.35",
-                              mfc="none", label=f"ring: membrane law softened\n"
-                              f"(stretch < {SVK_SOFTENING_STRETCH:.2f} or convexity < 0)"))
+                              mfc="none", label="ring: membrane law softened\n"
+                              f"(convexity < 0; stretch < {SVK_SOFTENING_STRETCH:.2f}\n"
+                              "where not recorded)"))
     for n, c in (("failed", "C3"), ("missing", "0.6")):
         if n in seen:
             handles.append(Line2D([], [], ls="none", marker="x", ms=8, mew=2, color=c, label=n))

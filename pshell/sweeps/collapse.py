@@ -360,9 +360,9 @@ def format_collapse_sweep(ds) -> str:
         row += f" {int(v['mesh_level'][idx]):>5} {_num(v['wall_time_s'][idx], '.0f'):>7}"
         lines.append(row)
     if softened:
-        lines.append(f"  ! final state softened: smallest principal stretch below "
-                     f"{SVK_SOFTENING_STRETCH:.3f}, or a membrane convexity below 0 where "
-                     "it was recorded (docs/sweeps.md, \"Principal stretches\")")
+        lines.append(f"  ! final state softened: membrane convexity below 0 (smallest principal "
+                     f"stretch below {SVK_SOFTENING_STRETCH:.3f} where the convexity was not "
+                     "recorded; docs/sweeps.md, \"Principal stretches\")")
     if missing:
         lines.append(f"  missing ({', '.join(_label(d) for d in dims[1:]) or 'point'}):")
         lines += [f"    {k}: {', '.join(r for r in rest if r) or 'all'}"
