@@ -1,7 +1,7 @@
 """Compare collapse runs (finished Datasets or checkpoint summaries) at given volumes.
 
     python scripts/compare_levels.py LABEL=RUN.nc [LABEL=RUN.nc ...] --at 0.1 0.2 0.3 \
-        [--jumps 3] [--interpolate] [--out table.json]
+        [--jumps 3] [--interpolate] [--fit 0.1 0.6] [--out table.json]
 
 For each run and each reduced volume ``x`` (ΔV/V₀) it prints the last stable state
 recorded at or below ``x`` (states are not interpolated: a jump may lie between two
@@ -10,6 +10,9 @@ the smallest stretch of all states up to ``x``; then the first ``--jumps`` jumps
 (ΔV/V₀, p/p_ci before and after).  ``--interpolate``: p and U at ``x`` itself, linear
 between the two records around it when the later one is no jump's landing (else the
 record below, as without it), and each run's relative difference to the first one.
+``--fit LO HI``: each run's ``U ∝ (ΔV/V₀)^β`` over that window
+(:func:`pshell.analysis.energy.fit_power_law`, the fit of a finished run over its own
+window; a run that has not reached ``HI`` is fitted up to its last state, and says so).
 ``--out`` writes the same numbers as JSON, with the provenance attributes of each file.
 """
 
@@ -67,6 +70,8 @@ def main() -> None:
     ap.add_argument("--jumps", type=int, default=3)
     ap.add_argument("--interpolate", action="store_true",
                     help="p and U at each --at value (linear between records)")
+    ap.add_argument("--fit", type=float, nargs=2, metavar=("LO", "HI"),
+                    help="beta of U ~ (dV/V0)^beta over this window, per run")
     ap.add_argument("--out")
     args = ap.parse_args()
     table = {}
@@ -79,6 +84,14 @@ def main() -> None:
                         "last_dV_over_V0": float(ds["dV_over_V0"].max()),
                         "at": {f"{x:g}": state_at(ds, x, args.interpolate) for x in args.at},
                         "jumps": jumps(ds, args.jumps)}
+        if args.fit:
+            from pshell.analysis.energy import fit_power_law
+
+            fit = fit_power_law(ds["dV_over_V0"].values, ds["energy_total"].values,
+                                window=tuple(args.fit))
+            table[label]["fit"] = {"window": list(args.fit), "beta": fit.beta,
+                                   "beta_stderr": fit.beta_stderr, "x_max": fit.x_max,
+                                   "n_points": int(fit.n_points)}
     ref = next(iter(table.values()))
     for label, t in table.items():
         print(f"{label}: {t['file']} (to dV/V0 = {t['last_dV_over_V0']:.4f})")
@@ -97,6 +110,12 @@ def main() -> None:
                 line += (f"  p {100 * s['p_rel_to_first']:+.2f} %, U "
                          f"{100 * s['U_rel_to_first']:+.2f} % against the first")
             print(line)
+        if "fit" in t:
+            f = t["fit"]
+            short = ("" if t["last_dV_over_V0"] >= f["window"][1]
+                     else f" (only to {t['last_dV_over_V0']:.4f})")
+            print(f"  beta over [{f['window'][0]:g}, {f['window'][1]:g}]{short}: "
+                  f"{f['beta']:.4f} +- {f['beta_stderr']:.4f} ({f['n_points']} states)")
         for k, j in enumerate(t["jumps"], 1):
             print(f"  jump {k}: dV/V0 {j['dV_over_V0']:.5f}  p/p_ci {j['p_before_over_pci']:.4f}"
                   f" -> {j['p_after_over_pci']:.4f}")
