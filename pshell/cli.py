@@ -512,7 +512,7 @@ def cmd_gallery(args) -> int:
     from pshell.plots.phase import plot_gallery
 
     ds = _collapse_grid(args)
-    _on_root(plot_gallery, ds, args.output, os.path.dirname(os.path.abspath(args.files[0])))
+    _on_root(plot_gallery, ds, args.output, os.path.dirname(os.path.realpath(args.files[0])))
     _say(f"wrote {args.output}")
     return 0
 

@@ -331,6 +331,14 @@ def test_figures_of_two_sweeps_fill_each_others_points(sweep, tmp_path, capsys):
     files = both.point_file.values[0]
     assert files[0] == os.path.join(str(other), "points", "lam0.5_slenderness30.nc")
     assert files[1] == os.path.join(str(tmp_path), "points", "lam2_slenderness30.nc")
+    # a link to a sweep file (docs/sweeps/phase.nc -> phase/sweep.nc) resolves its point
+    # files against the folder of the file it points to
+    link = tmp_path / "linked" / "phase.nc"
+    link.parent.mkdir()
+    link.symlink_to(other / "sweep.nc")
+    linked = combine_collapse_sweeps([second], [str(link)]).point_file.values.ravel()
+    assert linked.tolist() == [os.path.join(str(other), "points", f"lam{v}_slenderness30.nc")
+                               for v in ("0.5", "2")]
     picked = grid(combine_collapse_sweeps([first, second], paths), ["lam=2,0.5"])
     assert picked.lam.values.tolist() == [0.5, 2.0]   # grid sorts the axes
     assert picked.status.dims == ("slenderness", "lam")

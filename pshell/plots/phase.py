@@ -103,7 +103,7 @@ def combine_collapse_sweeps(datasets: list, paths: list[str]):
 
     parts = []
     for ds, path in zip(datasets, paths, strict=True):
-        folder = os.path.dirname(os.path.abspath(path))
+        folder = os.path.dirname(os.path.realpath(path))     # a link to a sweep.nc works
         files = np.vectorize(lambda f, d=folder: os.path.join(d, f) if f else "",
                              otypes=[object])(ds.point_file.values.astype(str))
         note = model_note(json.loads(ds.attrs.get("config", "{}")))
