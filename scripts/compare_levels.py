@@ -1,7 +1,7 @@
 """Compare collapse runs (finished Datasets or checkpoint summaries) at given volumes.
 
     python scripts/compare_levels.py LABEL=RUN.nc [LABEL=RUN.nc ...] --at 0.1 0.2 0.3 \
-        [--jumps 3] [--interpolate] [--fit 0.1 0.6] [--out table.json]
+        [--jumps 3] [--interpolate] [--fit 0.1 0.6] [--out table.json] [--plot fig.png]
 
 For each run and each reduced volume ``x`` (ΔV/V₀) it prints the last stable state
 recorded at or below ``x`` (states are not interpolated: a jump may lie between two
@@ -13,7 +13,9 @@ record below, as without it), and each run's relative difference to the first on
 ``--fit LO HI``: each run's ``U ∝ (ΔV/V₀)^β`` over that window
 (:func:`pshell.analysis.energy.fit_power_law`, the fit of a finished run over its own
 window; a run that has not reached ``HI`` is fitted up to its last state, and says so).
-``--out`` writes the same numbers as JSON, with the provenance attributes of each file.
+``--out`` writes the same numbers as JSON, with the provenance attributes of each file;
+``--plot`` draws p/p_ci and U/(E R³) against ΔV/V₀ for the runs (U log–log, the jumps
+marked), the figure of a level study.
 """
 
 from __future__ import annotations
@@ -63,6 +65,33 @@ def jumps(ds: xr.Dataset, n: int) -> list[dict]:
             for k in range(min(n, ds.sizes.get("jump", 0)))]
 
 
+def plot(curves: dict, path: str) -> None:
+    """p/p_ci (the jumps as vertical segments at their volume) and U/(E R^3) (log-log)
+    against dV/V0, one colour per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pshell.plots.figure import save_figure
+
+    fig, (ax_p, ax_u) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for k, (label, ds) in enumerate(curves.items()):
+        x, p, u = (ds[v].values for v in ("dV_over_V0", "pressure_over_pci", "energy_total"))
+        c = f"C{k}"
+        ax_p.plot(x, p, color=c, lw=1.0, label=f"{label} (to {x.max():.3f})")
+        ax_u.loglog(x[x > 0], u[x > 0], color=c, lw=1.0, label=label)
+        if "jump_dV_over_V0" in ds:
+            ax_p.vlines(ds.jump_dV_over_V0.values, ds.jump_pressure_after_over_pci.values,
+                        ds.jump_pressure_before_over_pci.values, color=c, lw=0.6, ls=":")
+    ax_p.set(xlabel="ΔV/V₀", ylabel="p / p_ci", yscale="log")
+    ax_u.set(xlabel="ΔV/V₀", ylabel="U / (E R³)")
+    for ax in (ax_p, ax_u):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    save_figure(fig, plt, path)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="LABEL=PATH")
@@ -73,12 +102,15 @@ def main() -> None:
     ap.add_argument("--fit", type=float, nargs=2, metavar=("LO", "HI"),
                     help="beta of U ~ (dV/V0)^beta over this window, per run")
     ap.add_argument("--out")
+    ap.add_argument("--plot", metavar="FIG", help="p and U against dV/V0, one line per run")
     args = ap.parse_args()
     table = {}
+    curves = {}
     for item in args.runs:
         label, _, path = item.partition("=")
         with xr.open_dataset(path) as ds:
             ds.load()
+        curves[label] = ds
         table[label] = {"file": os.path.relpath(path),
                         "provenance": {k: ds.attrs[k] for k in PROVENANCE if k in ds.attrs},
                         "last_dV_over_V0": float(ds["dV_over_V0"].max()),
@@ -119,6 +151,8 @@ def main() -> None:
         for k, j in enumerate(t["jumps"], 1):
             print(f"  jump {k}: dV/V0 {j['dV_over_V0']:.5f}  p/p_ci {j['p_before_over_pci']:.4f}"
                   f" -> {j['p_after_over_pci']:.4f}")
+    if args.plot:
+        plot(curves, args.plot)
     if args.out:
         tmp = args.out + ".tmp"
         with open(tmp, "w") as fh:
