@@ -9,7 +9,8 @@ records): its ΔV/V₀, p/p_ci, total energy U/(E R³) and smallest principal st
 the smallest stretch of all states up to ``x``; then the first ``--jumps`` jumps
 (ΔV/V₀, p/p_ci before and after).  ``--interpolate``: p and U at ``x`` itself, linear
 between the two records around it when the later one is no jump's landing (else the
-record below, as without it), and each run's relative difference to the first one.
+record below, as without it), and each run's relative difference to the first one where
+both are at ``x`` itself.
 ``--fit LO HI``: each run's ``U ∝ (ΔV/V₀)^β`` over that window
 (:func:`pshell.analysis.energy.fit_power_law`, the fit of a finished run over its own
 window; a run that has not reached ``HI`` is fitted up to its last state, and says so).
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 
 import numpy as np
@@ -47,8 +49,11 @@ def state_at(ds: xr.Dataset, x: float, interpolate: bool = False) -> dict | None
            "stretch_min_so_far": (float(np.nanmin(smin[: i + 1]))
                                   if np.isfinite(smin[: i + 1]).any() else float("nan")),
            "interpolated": False}
+    if abs(dv[i] - x) <= 1e-12:
+        out["interpolated"] = None      # a record at x itself
+    jumped = ds["jumped"].values if "jumped" in ds else np.zeros(dv.shape, dtype=bool)
     if (interpolate and i + 1 < dv.size and dv[i] < x - 1e-12
-            and not bool(ds["jumped"].values[i + 1])):
+            and not bool(jumped[i + 1])):
         t = (x - dv[i]) / (dv[i + 1] - dv[i])
         out.update(dV_over_V0=x, pressure_over_pci=float((1 - t) * p[i] + t * p[i + 1]),
                    energy_total=float((1 - t) * u[i] + t * u[i + 1]), interpolated=True,
@@ -65,6 +70,11 @@ def jumps(ds: xr.Dataset, n: int) -> list[dict]:
             for k in range(min(n, ds.sizes.get("jump", 0)))]
 
 
+def _rel(a: float, b: float) -> float:
+    """``a / b - 1`` (NaN for ``b = 0``)."""
+    return a / b - 1.0 if b != 0.0 else math.nan
+
+
 def plot(curves: dict, path: str) -> None:
     """p/p_ci (the jumps as vertical segments at their volume) and U/(E R^3) (log-log)
     against dV/V0, one colour per run."""
@@ -77,10 +87,16 @@ def plot(curves: dict, path: str) -> None:
 
     fig, (ax_p, ax_u) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     for k, (label, ds) in enumerate(curves.items()):
-        x, p, u = (ds[v].values for v in ("dV_over_V0", "pressure_over_pci", "energy_total"))
+        x, p, u = (ds[v].values.astype(float) for v in ("dV_over_V0", "pressure_over_pci",
+                                                          "energy_total"))
+        if "jumped" in ds:
+            # a break before each jump's landing: the dotted segment is the only link
+            cut = np.nonzero(ds["jumped"].values)[0]
+            x, p, u = (np.insert(v, cut, np.nan) for v in (x, p, u))
         c = f"C{k}"
-        ax_p.plot(x, p, color=c, lw=1.0, label=f"{label} (to {x.max():.3f})")
-        ax_u.loglog(x[x > 0], u[x > 0], color=c, lw=1.0, label=label)
+        ax_p.plot(x, p, color=c, lw=1.0, label=f"{label} (to {np.nanmax(x):.3f})")
+        pos = ~(x <= 0)                 # keeps the NaN breaks
+        ax_u.loglog(x[pos], u[pos], color=c, lw=1.0, label=label)
         if "jump_dV_over_V0" in ds:
             ax_p.vlines(ds.jump_dV_over_V0.values, ds.jump_pressure_after_over_pci.values,
                         ds.jump_pressure_before_over_pci.values, color=c, lw=0.6, ls=":")
@@ -119,11 +135,15 @@ def main() -> None:
         if args.fit:
             from pshell.analysis.energy import fit_power_law
 
-            fit = fit_power_law(ds["dV_over_V0"].values, ds["energy_total"].values,
-                                window=tuple(args.fit))
-            table[label]["fit"] = {"window": list(args.fit), "beta": fit.beta,
-                                   "beta_stderr": fit.beta_stderr, "x_max": fit.x_max,
-                                   "n_points": int(fit.n_points)}
+            try:
+                fit = fit_power_law(ds["dV_over_V0"].values, ds["energy_total"].values,
+                                    window=tuple(args.fit))
+            except ValueError as exc:       # too few states in the window
+                table[label]["fit"] = {"window": list(args.fit), "error": str(exc)}
+            else:
+                table[label]["fit"] = {"window": list(args.fit), "beta": fit.beta,
+                                       "beta_stderr": fit.beta_stderr, "x_max": fit.x_max,
+                                       "n_points": int(fit.n_points)}
     ref = next(iter(table.values()))
     for label, t in table.items():
         print(f"{label}: {t['file']} (to dV/V0 = {t['last_dV_over_V0']:.4f})")
@@ -131,23 +151,30 @@ def main() -> None:
             if s is None:
                 print(f"  {x:>5}: not reached")
                 continue
-            how = "at" if s["interpolated"] else "state at"
-            line = (f"  {x:>5}: {how} {s['dV_over_V0']:.4f}  p/p_ci {s['pressure_over_pci']:.5f}"
-                    f"  U {s['energy_total']:.5e}  stretch {s['stretch_min']:.4f}"
-                    f"  (smallest so far {s['stretch_min_so_far']:.4f})")
+            how = "state at" if s["interpolated"] is False else "at"
+            line = f"  {x:>5}: {how} {s['dV_over_V0']:.4f}  p/p_ci {s['pressure_over_pci']:.5f}"
+            line += f"  U {s['energy_total']:.5e}"
+            if math.isfinite(s["stretch_min_so_far"]):
+                line += (f"  stretch {s['stretch_min']:.4f}"
+                         f"  (smallest so far {s['stretch_min_so_far']:.4f})")
             r = ref["at"][x]
             if args.interpolate and t is not ref and r is not None:
-                s["p_rel_to_first"] = s["pressure_over_pci"] / r["pressure_over_pci"] - 1.0
-                s["U_rel_to_first"] = s["energy_total"] / r["energy_total"] - 1.0
-                line += (f"  p {100 * s['p_rel_to_first']:+.2f} %, U "
-                         f"{100 * s['U_rel_to_first']:+.2f} % against the first")
+                # only states at x itself compare: a state below x may lie across a jump
+                if s["interpolated"] is False or r["interpolated"] is False:
+                    line += "  (no difference: a state below x, a jump beside it)"
+                else:
+                    s["p_rel_to_first"] = _rel(s["pressure_over_pci"], r["pressure_over_pci"])
+                    s["U_rel_to_first"] = _rel(s["energy_total"], r["energy_total"])
+                    line += (f"  p {100 * s['p_rel_to_first']:+.2f} %, U "
+                             f"{100 * s['U_rel_to_first']:+.2f} % against the first")
             print(line)
         if "fit" in t:
             f = t["fit"]
             short = ("" if t["last_dV_over_V0"] >= f["window"][1]
                      else f" (only to {t['last_dV_over_V0']:.4f})")
-            print(f"  beta over [{f['window'][0]:g}, {f['window'][1]:g}]{short}: "
-                  f"{f['beta']:.4f} +- {f['beta_stderr']:.4f} ({f['n_points']} states)")
+            head = f"  beta over [{f['window'][0]:g}, {f['window'][1]:g}]{short}: "
+            print(head + (f"{f['beta']:.4f} +- {f['beta_stderr']:.2g} ({f['n_points']} states)"
+                          if "beta" in f else f"no fit ({f['error']})"))
         for k, j in enumerate(t["jumps"], 1):
             print(f"  jump {k}: dV/V0 {j['dV_over_V0']:.5f}  p/p_ci {j['p_before_over_pci']:.4f}"
                   f" -> {j['p_after_over_pci']:.4f}")
