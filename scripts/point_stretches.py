@@ -7,8 +7,8 @@ points, for points run before the collapse recorded them per step.
 For every ``OUT_DIR/points/<slug>.nc`` that holds a final shape, and every
 ``<slug>.ckpt.npz`` (its last accepted state ``w``, a descent's state ``w_descent`` and
 its saved shapes), the smallest and largest principal stretch of the mid-surface over
-all quadrature points (:func:`pshell.analysis.strain.stretch_range`) and the smallest
-membrane convexity (:func:`pshell.analysis.strain.convexity_min`, below 0 where the
+all quadrature points and the smallest membrane convexity
+(:func:`pshell.analysis.strain.membrane_extremes`, below 0 where the
 membrane law has softened).  The model is built from ``--config`` and the ``--set``
 overrides of the sweep's ``[set]`` (e.g. ``shell.area_barrier=0.8``) with the slug's
 ``lam`` and ``slenderness`` and the level in the file (level 4 for checkpoints, the
@@ -63,7 +63,7 @@ def main() -> None:
     petsc4py.init(sys.argv[:1])
     import xarray as xr
 
-    from pshell.analysis.strain import SVK_SOFTENING_STRETCH, convexity_min, stretch_range
+    from pshell.analysis.strain import SVK_SOFTENING_STRETCH, membrane_extremes
     from pshell.io import atomic_path, provenance
     from pshell.shell.model import limit_points
 
@@ -126,8 +126,7 @@ def main() -> None:
                           "partition order of the run that wrote it)", flush=True)
         for what, w in states.items():
             u = prob.asm.local_displacement(w)
-            lo, hi = stretch_range(model, u)
-            kappa = convexity_min(model, u)
+            lo, hi, kappa = membrane_extremes(model, u)
             results.append({"file": name, "lam": lam, "slenderness": rh, "state": what,
                             "stretch_min": lo, "stretch_max": hi,
                             "below_svk_softening": bool(lo < SVK_SOFTENING_STRETCH),

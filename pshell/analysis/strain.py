@@ -154,7 +154,7 @@ def membrane_convexity(qd: np.ndarray, a: np.ndarray) -> np.ndarray:
     # v solves (a - s1^2 A) v = 0: a null vector of that 2 x 2 matrix, from its
     # larger row
     m11, m22, m12 = (a[..., k] - s1sq * A[..., k] for k in range(3))
-    row1 = m11**2 + m12**2 >= m22**2 + m12**2
+    row1 = np.abs(m11) >= np.abs(m22)
     v1 = np.where(row1, -m12, m22)
     v2 = np.where(row1, m11, -m12)
     equal = (s2sq - s1sq <= EQUAL_STRETCH_GAP * s2sq) | (v1**2 + v2**2 == 0.0)
@@ -176,31 +176,51 @@ def membrane_convexity(qd: np.ndarray, a: np.ndarray) -> np.ndarray:
         i0 = np.argmin(ks, axis=0)
         k0, km, kp = (np.take_along_axis(ks, ((i0 + d) % n)[None], axis=0)[0]
                       for d in (0, -1, 1))
-        curv = km - 2.0 * k0 + kp
-        shift = np.where(curv > 0.0, 0.5 * (km - kp) / np.where(curv > 0.0, curv, 1.0), 0.0)
-        t0 = (i0 + np.clip(shift, -1.0, 1.0)) * dt
+        t0 = (i0 + _vertex(km, k0, kp)) * dt
         # once more on a quarter of the spacing: the error of the first vertex
         # (~1e-3 of the range of kappa over t for 24 angles) falls by ~4^4
         h = 0.25 * dt
         k0, km, kp = at(t0), at(t0 - h), at(t0 + h)
-        curv = km - 2.0 * k0 + kp
-        shift = np.where(curv > 0.0, 0.5 * (km - kp) / np.where(curv > 0.0, curv, 1.0), 0.0)
-        best = np.minimum(np.minimum(k0, ks.min(axis=0)), at(t0 + np.clip(shift, -1.0, 1.0) * h))
+        best = np.minimum(np.minimum(k0, ks.min(axis=0)), at(t0 + _vertex(km, k0, kp) * h))
         kappa = np.where(equal, best, kappa)
     return kappa
 
 
-def convexity_min(model, u_local: np.ndarray) -> float:
-    """The smallest :func:`membrane_convexity` over the quadrature points of all cells
-    (collective; the same on every rank; nan when any rank meets a non-finite one)."""
+def _vertex(km, k0, kp):
+    """Offset, in sample spacings and within one, of the vertex of the parabola through
+    ``(-1, km), (0, k0), (1, kp)`` (0 where it opens downward or is flat)."""
+    curv = km - 2.0 * k0 + kp
+    shift = np.where(curv > 0.0, 0.5 * (km - kp) / np.where(curv > 0.0, curv, 1.0), 0.0)
+    return np.clip(shift, -1.0, 1.0)
+
+
+def membrane_extremes(model, u_local: np.ndarray) -> tuple[float, float, float]:
+    """The smallest and largest principal stretch and the smallest
+    :func:`membrane_convexity` over the quadrature points of all cells, from one
+    evaluation of the surface (collective; the same on every rank).  The stretches
+    are ``(nan, nan)`` when any rank meets a non-finite stretch (a broken state: a
+    MIN over NaN would depend on the order of the ranks), the convexity nan when any
+    rank meets a non-finite one."""
     from mpi4py import MPI
 
-    geo = model.tables.evaluate(model.local.points + u_local)
-    k = membrane_convexity(model.qd, surface_metric(geo))
+    from pshell.shell.kernels import QD_A
+
+    a = surface_metric(model.tables.evaluate(model.local.points + u_local))
+    s = principal_stretches(model.qd[..., QD_A:QD_A + 3], a)
+    k = membrane_convexity(model.qd, a)
     mpi = model.comm.tompi4py()
-    if not mpi.allreduce(bool(np.isfinite(k).all()), op=MPI.LAND):
-        return math.nan
-    return mpi.allreduce(float(k.min()) if k.size else math.inf, op=MPI.MIN)
+    lo = hi = kappa = math.nan
+    if mpi.allreduce(bool(np.isfinite(s).all()), op=MPI.LAND):
+        lo = mpi.allreduce(float(s[..., 0].min()) if s.size else math.inf, op=MPI.MIN)
+        hi = mpi.allreduce(float(s[..., 1].max()) if s.size else -math.inf, op=MPI.MAX)
+    if mpi.allreduce(bool(np.isfinite(k).all()), op=MPI.LAND):
+        kappa = mpi.allreduce(float(k.min()) if k.size else math.inf, op=MPI.MIN)
+    return lo, hi, kappa
+
+
+def convexity_min(model, u_local: np.ndarray) -> float:
+    """The smallest :func:`membrane_convexity` over all cells (:func:`membrane_extremes`)."""
+    return membrane_extremes(model, u_local)[2]
 
 
 def principal_stretches(A: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -272,15 +292,5 @@ def stretch_range(model, u_local: np.ndarray) -> tuple[float, float]:
         rank; ``(nan, nan)`` when any rank meets a non-finite stretch (a broken state:
         a MIN over NaN would depend on the order of the ranks).
     """
-    from mpi4py import MPI
-
-    from pshell.shell.kernels import QD_A
-
-    geo = model.tables.evaluate(model.local.points + u_local)
-    s = principal_stretches(model.qd[:, :, QD_A:QD_A + 3], surface_metric(geo))
-    mpi = model.comm.tompi4py()
-    if not mpi.allreduce(bool(np.isfinite(s).all()), op=MPI.LAND):
-        return math.nan, math.nan
-    lo = float(s[..., 0].min()) if s.size else math.inf
-    hi = float(s[..., 1].max()) if s.size else -math.inf
-    return mpi.allreduce(lo, op=MPI.MIN), mpi.allreduce(hi, op=MPI.MAX)
+    lo, hi, _ = membrane_extremes(model, u_local)
+    return lo, hi

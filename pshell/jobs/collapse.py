@@ -37,10 +37,9 @@ from petsc4py import PETSc
 from continuation.stable_path import JumpRecord, PathError, StablePath
 from pshell.analysis.strain import (
     SVK_SOFTENING_STRETCH,
-    convexity_min,
+    membrane_extremes,
     softened,
     softening_note,
-    stretch_range,
 )
 from pshell.config import RunConfig
 from pshell.io import total_wall_time
@@ -96,8 +95,7 @@ class _Recorder:
     def record(self, point, mu, its, facts, jumped, t0, check_gap: bool) -> dict | None:
         obs = self.problem.observe(point, mu)
         u_local = self.problem.asm.local_displacement(point)
-        s_min, s_max = stretch_range(self.model, u_local)
-        kappa = convexity_min(self.model, u_local)
+        s_min, s_max, kappa = membrane_extremes(self.model, u_local)
         x = self.shape(point, u_local)
         if self.X is None:
             return None
@@ -217,8 +215,7 @@ def run_collapse(cfg: RunConfig, comm: PETSc.Comm, out: str, resume: bool = Fals
     except PathError as exc:
         stop_message = str(exc)
         u_last = problem.asm.local_displacement(driver.w)
-        s_min, _ = stretch_range(model, u_last)
-        kappa = convexity_min(model, u_last)
+        s_min, _, kappa = membrane_extremes(model, u_last)
         if softened(s_min, kappa):
             # the usual cause of such a failure at these levels: say it where it shows
             why = (f"a membrane convexity of {kappa:.2g} (below 0: the membrane law has "
