@@ -167,6 +167,24 @@ def test_brute_force_gap_on_two_points_sets():
     assert brute_force_min_gap(X, x, 5.0) == math.inf
 
 
+def test_brute_force_gap_equals_all_pairs_across_chunks():
+    """Each pair once (rows against the columns from the row's chunk on): the same
+    minimum as all n^2 distances, for chunks smaller than n and the closest pair in
+    either order or inside one chunk."""
+    from scipy.spatial.distance import cdist
+
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((300, 3))
+    for a, b in ((7, 250), (250, 7), (40, 41)):
+        x = X + 0.05 * rng.standard_normal(X.shape)
+        x[b] = x[a] + 1e-2      # gaps of contact scale (|x|^2 - 2 x.y cancels below)
+        far = cdist(X, X) > 0.3
+        expect = cdist(x, x)[far].min()
+        for chunk in (16, 64, 512):
+            assert math.isclose(brute_force_min_gap(X, x, 0.3, chunk=chunk), expect,
+                                rel_tol=1e-9)
+
+
 @pytest.mark.mpi
 def test_unloaded_sphere_has_no_contact(comm):
     model = make_model(comm, level=2, slenderness=50.0)

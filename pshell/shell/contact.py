@@ -308,16 +308,16 @@ def brute_force_min_gap(X: np.ndarray, x: np.ndarray, exclusion: float,
     """Smallest ``|x_a - x_b|`` over point pairs with ``|X_a - X_b| > exclusion``.
 
     An independent check of the contact search: plain pairwise distances in
-    chunks (O(n^2) work, O(chunk n) memory), no tree.  ``X``, ``x``: reference
-    and current points, ``(n, 3)``.
+    chunks of rows ``a`` against the columns ``b >= a`` (each pair once: O(n^2 / 2)
+    work, O(chunk n) memory), no tree.  ``X``, ``x``: reference and current
+    points, ``(n, 3)``.
     """
     best = math.inf
     n = x.shape[0]
     sq, SQ = (x**2).sum(1), (X**2).sum(1)
     for a in range(0, n, chunk):
-        xa, Xa = x[a:a + chunk], X[a:a + chunk]
-        d2 = sq[a:a + chunk, None] + sq[None, :] - 2.0 * (xa @ x.T)
-        far = SQ[a:a + chunk, None] + SQ[None, :] - 2.0 * (Xa @ X.T) > exclusion**2
-        if far.any():
-            best = min(best, float(np.sqrt(max(d2[far].min(), 0.0))))
-    return best
+        rows, cols = slice(a, a + chunk), slice(a, None)
+        far = SQ[rows, None] + SQ[None, cols] - 2.0 * (X[rows] @ X[cols].T) > exclusion**2
+        d2 = sq[rows, None] + sq[None, cols] - 2.0 * (x[rows] @ x[cols].T)
+        best = min(best, float(np.min(d2, where=far, initial=math.inf)))
+    return math.sqrt(max(best, 0.0)) if best < math.inf else math.inf
