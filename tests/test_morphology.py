@@ -277,6 +277,47 @@ def test_tiny_cap_below_min_area_is_ignored():
     assert m.indentations[0].area < 0.04 * np.pi
 
 
+def test_small_caps_beside_a_large_one_are_ripples():
+    """Dimple-sized depressions beside a deep indentation (a tenth of its area
+    or less) do not make the shape "multiple"; with the fraction switched off they
+    are counted, and caps of comparable size always are."""
+    X, f = icosphere(4)
+    big = invert_caps(X, [(0, 0, -1)], np.radians(55))
+    rim = [(np.cos(p), np.sin(p), 0.55) for p in np.linspace(0, 2 * np.pi, 4, endpoint=False)]
+    x = invert_caps(big, rim, np.radians(12))
+    m = classify(X, x, f, threshold=0.005, min_area=0.02)
+    assert m.phase == "single" and m.n_indentations == 1
+    m0 = classify(X, x, f, threshold=0.005, min_area=0.02, min_area_fraction=0.0)
+    assert m0.n_indentations == 5 and m0.phase == "multiple"
+    assert all(i.area < 0.1 * m0.indentations[0].area for i in m0.indentations[1:])
+    three = invert_caps(X, [(1, 0, 0), (-0.5, 0.866, 0), (-0.5, -0.866, 0)], np.radians(30))
+    assert classify(X, three, f, threshold=0.005, min_area=0.02).n_indentations == 3
+
+
+def test_a_dimple_with_a_shallow_saddle_is_one_indentation():
+    """Two overlapping wells whose saddle lies between threshold/2 and the threshold:
+    one indentation with the double threshold, two with a single one (hysteresis 1)."""
+    X, f = icosphere(5)
+    push, rho = 0.1, np.radians(15)
+    bump = np.zeros(len(X))
+    for c in (unit((np.sin(0.8 * rho), 0, np.cos(0.8 * rho))),
+              unit((-np.sin(0.8 * rho), 0, np.cos(0.8 * rho)))):
+        s = np.arccos(np.clip(X @ c, -1.0, 1.0)) / rho
+        bump = np.maximum(bump, np.where(s < 1.0, 1.0 - s * s, 0.0))
+    x = X * (1.0 - push * bump)[:, None]
+    # below the hull: 0.065 at the wells' centres, 0.021 at the saddle between them
+    depth = hull_depth(x)
+    assert 0.015 < depth[np.argmax(X[:, 2])] < 0.03 < depth.max()
+    kw = dict(threshold=0.03, min_area=1e-3)
+    one = classify(X, x, f, **kw)
+    assert one.n_indentations == 1 and one.phase == "single"
+    assert angle_deg(one.indentations[0].centre, (0, 0, 1)) < 1.0
+    two = classify(X, x, f, hysteresis=1.0, **kw)
+    assert two.n_indentations == 2 and two.phase == "multiple"
+    # the region of the one is the larger, shallower contour
+    assert one.indentations[0].area > sum(i.area for i in two.indentations)
+
+
 def test_default_threshold_and_area_scale_with_radius():
     X, f = icosphere(4)
     x = invert_caps(X, [(1, 2, 3)], np.radians(45))

@@ -2,9 +2,10 @@
 
 The limit surface ``x`` of the current state is compared with its convex hull.
 A vertex whose distance below the hull (its *depth*, a length in the units of
-the coordinates) exceeds a threshold is *indented*; the connected components of
-the indented vertices on the mesh edge graph whose reference area reaches a
-minimum are the *indentations* (dimples).  For each one this module reports the
+the coordinates) exceeds half a threshold is *indented*; the connected components of
+the indented vertices on the mesh edge graph that exceed the threshold somewhere and
+whose reference area reaches a minimum and a tenth of the largest one's are the
+*indentations* (dimples; smaller regions are ripples).  For each one this module reports the
 area-weighted centre (a unit direction on the reference sphere), its polar
 angle to the orthotropy axis, its depth and area, and the number ``N`` of
 ridge corners of its rim: a polygonal dimple (the ``N``-gon of a buckled
@@ -366,23 +367,42 @@ def _location(polar_angle: float) -> str:
     return "other"
 
 
+#: an indented region smaller than this fraction of the largest one is a ripple, not an
+#: indentation.  In the deep states at dV/V0 = 0.9 (level 4, R/h = 110) the rim of the one
+#: large indentation (45 % of the surface, 13 h deep) carries six to eight depressions of
+#: 0.2-0.6 % of the surface, 2.6-3.1 h deep: past the depth threshold 2 h and the area
+#: pi R h, they had made "multiple" of a single indentation.  The study's multiple phase
+#: is 3-6 dimples of comparable size
+RIPPLE_AREA_FRACTION = 0.1
+#: an indentation is a connected region deeper than this fraction of the threshold that
+#: is deeper than the threshold somewhere
+HYSTERESIS = 0.5
+
+
 def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
              axis: Sequence[float] = (0.0, 0.0, 1.0), threshold: float | None = None,
              min_area: float | None = None, corner_prominence: float = 0.04,
-             mode_amplitude: float = 0.02) -> Morphology:
+             mode_amplitude: float = 0.02,
+             min_area_fraction: float = RIPPLE_AREA_FRACTION,
+             hysteresis: float = HYSTERESIS) -> Morphology:
     """Classify the shape of a (collapsing) closed shell.
 
-    1. ``depth = hull_depth(x)``; a vertex is indented if ``depth > threshold``.
+    1. ``depth = hull_depth(x)``; a vertex is indented if ``depth > hysteresis *
+       threshold`` (a double threshold, as in edge detection).
     2. Connected components of the indented vertices on the mesh edge graph;
-       those with reference area ``sum_k A_k >= min_area`` are indentations
-       (smaller ones are ripples).
+       those that are deeper than ``threshold`` somewhere, with reference area
+       ``sum_k A_k >= min_area`` and at least ``min_area_fraction`` of the
+       largest one's area, are indentations (smaller ones are ripples).  The
+       lower threshold keeps one indentation in one piece where its deepest
+       part is split (at R/h = 30 the final dimple is only ~3 h deep, and the
+       region below 2 h fell into two or three pieces).
     3. Per indentation: centre ``c`` = normalised area-weighted mean of the
        reference directions ``d_k = X_k / |X_k|`` (the deepest vertex's
        direction if that mean nearly vanishes), polar angle
        ``arccos(c . a)`` to the unit axis ``a``, largest depth and area.
     4. Ridge corners from the rim.  The rim is the contour ``depth =
-       threshold``: on each edge from a boundary vertex ``i`` (indented, with
-       a non-indented neighbour ``j``) it is crossed at
+       threshold`` of the region's deep parts: on each edge from a vertex ``i``
+       deeper than ``threshold`` to a neighbour ``j`` that is not, it is crossed at
        ``d_i + t (d_j - d_i)``, ``t = (depth_i - threshold) / (depth_i -
        depth_j)`` (normalised).  These crossing points, rather than the
        boundary vertices themselves, make ``r(phi)`` smooth to well below a
@@ -417,6 +437,12 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
         Default ``0.01 * 4 pi R^2``; callers should pass a thickness-based
         value (e.g. the area ``pi R h`` of a disc of the buckling length
         ``sqrt(R h)``).
+    min_area_fraction : float
+        Smallest area of an indentation as a fraction of the largest one's
+        (default :data:`RIPPLE_AREA_FRACTION`; 0: none).
+    hysteresis : float
+        The region of an indentation is where the depth exceeds this fraction
+        of ``threshold`` (default :data:`HYSTERESIS`; 1: a single threshold).
     corner_prominence : float
         Smallest prominence of a rim-radius peak counted as a ridge corner, as
         a fraction of the mean rim radius.
@@ -446,7 +472,8 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
 
     area_ref = vertex_areas(X_ref, tris)
     depth = hull_depth(x)
-    indented = depth > threshold
+    low = hysteresis * threshold
+    indented = depth > low
 
     edges = _edges(tris, n)
     both = indented[edges[:, 0]] & indented[edges[:, 1]]
@@ -456,14 +483,19 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     members = np.flatnonzero(indented)
     lab = labels[members]
     comp_area = np.bincount(lab, weights=area_ref[members], minlength=n)
-    kept = np.flatnonzero(comp_area >= min_area)
+    comp_deep = np.bincount(lab, weights=depth[members] > threshold, minlength=n) > 0
+    kept = np.flatnonzero((comp_area >= min_area) & comp_deep)
     kept = kept[np.isin(kept, lab)]
+    if kept.size:
+        kept = kept[comp_area[kept] >= min_area_fraction * comp_area[kept].max()]
     kept = kept[np.argsort(-comp_area[kept], kind="stable")]
 
-    # rim: the depth = threshold contour, crossed on each edge from an indented
-    # (boundary) vertex i to a non-indented neighbour j at i + t (j - i)
-    mixed = edges[indented[edges[:, 0]] != indented[edges[:, 1]]]
-    inner_first = indented[mixed[:, 0]]
+    # rim: the depth = threshold contour (of the deep parts of each region; the low
+    # contour follows the facets of the hull where the depth is shallow), crossed on
+    # each edge from a deep vertex i to a neighbour j that is not at i + t (j - i)
+    deep = depth > threshold
+    mixed = edges[deep[edges[:, 0]] != deep[edges[:, 1]]]
+    inner_first = deep[mixed[:, 0]]
     ri = np.where(inner_first, mixed[:, 0], mixed[:, 1])
     rj = np.where(inner_first, mixed[:, 1], mixed[:, 0])
     t = (depth[ri] - threshold) / (depth[ri] - depth[rj])
