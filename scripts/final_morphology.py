@@ -8,7 +8,8 @@ The collapse recorder counts as an indentation every connected region deeper tha
 :func:`pshell.analysis.morphology.classify`).  In a deep final state small ripples at the
 rim can pass both limits and turn a single indentation into "multiple".  For every
 ``OUT_DIR/points/<slug>.nc`` with a final shape this script classifies that shape again
-with the thresholds given (in units of h; the area limit stays ``pi R h``) and lists,
+with the thresholds given (in units of h; the area limit stays ``pi R h``), by the
+current rule and by the rule before 35bc930 (one threshold, no ripple filter), and lists,
 per threshold, the phase and each indentation's area (as a fraction of the reference
 surface), depth (in h) and polar angle.  The model (reference limit surface, h, the
 orthotropy axis) is built from ``--config`` with the sweep's ``[set]`` overrides and the
@@ -29,12 +30,17 @@ from __future__ import annotations
 
 import argparse
 import glob
+import itertools
 import math
 import os
 import re
 import sys
 
 import numpy as np
+
+#: the classification rules listed: the current one, and the single threshold without a
+#: ripple filter that the collapse recorder used before 35bc930
+RULES = {"current": {}, "before": {"hysteresis": 1.0, "min_area_fraction": 0.0}}
 
 
 def _write_final(path: str, mo, source: str) -> None:
@@ -102,19 +108,20 @@ def main() -> None:
         X = limit_points(model, np.zeros_like(model.local.points))[:, 0]
         h = cfg.shell.thickness
         area0 = 4.0 * math.pi     # reference sphere of radius 1
-        for t in args.thresholds:
+        for (rule, kw), t in itertools.product(RULES.items(), args.thresholds):
             mo = classify(X, x, tris, axis=cfg.shell.axis, threshold=t * h,
-                          min_area=math.pi * h)
+                          min_area=math.pi * h, **kw)
             ind = [{"area_fraction": i.area / area0, "depth_over_h": i.depth / h,
                     "polar_angle_deg": i.polar_angle, "location": i.location}
                    for i in mo.indentations]
             results.append({"file": os.path.basename(path), "lam": lam, "slenderness": rh,
-                            "dV_over_V0": dv, "threshold_over_h": t, "phase": mo.phase,
+                            "dV_over_V0": dv, "rule": rule, "threshold_over_h": t,
+                            "phase": mo.phase,
                             "n_indentations": mo.n_indentations,
                             "ridge_corners": mo.ridge_corners, "indentations": ind})
             sizes = ", ".join(f"{i['area_fraction']:.3f}/{i['depth_over_h']:.1f}h"
                               for i in ind)
-            print(f"{os.path.basename(path):28s} threshold {t:4g} h: {mo.phase:8s} "
+            print(f"{os.path.basename(path):28s} {rule:7s} threshold {t:4g} h: {mo.phase:8s} "
                   f"{mo.n_indentations:2d}  (area fraction/depth: {sizes})", flush=True)
         if args.write:
             mo = classify(X, x, tris, axis=cfg.shell.axis, threshold=2.0 * h,
