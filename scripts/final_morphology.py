@@ -3,10 +3,14 @@
     python scripts/final_morphology.py OUT_DIR --config jobs/collapse_study.toml \
         --out OUT_DIR/final_morphology.json [--set KEY=VALUE ...] [--thresholds 1 2 4 8]
 
-The collapse recorder counts as an indentation every connected region deeper than
-``2 h`` below the convex hull and larger than ``pi R h`` (the area of one buckling dimple;
-:func:`pshell.analysis.morphology.classify`).  In a deep final state small ripples at the
-rim can pass both limits and turn a single indentation into "multiple".  For every
+Until 35bc930 the collapse recorder counted as an indentation every connected region
+deeper than ``2 h`` below the convex hull and larger than ``pi R h`` (the area of one
+buckling dimple).  In a deep final state small depressions at the rim passed both limits
+and turned a single indentation into "multiple", and a shallow indentation fell into
+pieces.  The current rule (:func:`pshell.analysis.morphology.classify`) is a double
+threshold (a region deeper than h that is deeper than 2 h somewhere, split only where
+its deep parts rise more than 2 h above the saddle between them) with a ripple filter (at
+least a tenth of the largest indentation's area).  For every
 ``OUT_DIR/points/<slug>.nc`` with a final shape this script classifies that shape again
 with the thresholds given (in units of h; the area limit stays ``pi R h``), by the
 current rule and by the rule before 35bc930 (one threshold, no ripple filter), and lists,
@@ -19,11 +23,11 @@ commit, date, machine and command.
 ``--write`` sets the final morphology of each point file (``final_phase``,
 ``final_n_indentations``, ``final_ridge_corners``: what the merged sweep shows) to the
 classification at 2 h with the current :func:`~pshell.analysis.morphology.classify`
-(which since this script counts a region below ``RIPPLE_AREA_FRACTION`` of the largest
-one's area as a ripple), keeps the values the run recorded as ``*_recorded`` (once) and
-adds ``final_morphology_source`` (this script's commit and date).  The per-step counts of
-the run (``transient``, ``max_indentations``) are not changed.  In place with netCDF4
-(append mode); one rank.
+keeps the values the run recorded as ``*_recorded`` (once) and adds
+``final_morphology_source`` (this script's commit and date).  The per-step counts of the
+run (``transient``, ``max_indentations``) are not changed.  Each file is edited as a copy
+(netCDF4, append mode) that then replaces it, so an interruption leaves the old file;
+one rank.  Point files are found by their names (``lam<L>_slenderness<S>.nc``).
 """
 
 from __future__ import annotations
@@ -46,18 +50,28 @@ RULES = {"current": {}, "before": {"hysteresis": 1.0, "min_area_fraction": 0.0}}
 def _write_final(path: str, mo, source: str) -> None:
     """Set the point file's final morphology attributes in place (the run's values are
     kept once as ``*_recorded``); nothing else in the file changes."""
-    import netCDF4
+    import shutil
+
+    from pshell.io import atomic_path
 
     new = {"final_phase": mo.phase, "final_n_indentations": mo.n_indentations,
            "final_ridge_corners": mo.ridge_corners}
+    with atomic_path(path) as tmp:
+        shutil.copy2(path, tmp)
+        _set_attrs(tmp, new, source)
+    print(f"{os.path.basename(path)}: final morphology {mo.phase}, {mo.n_indentations} "
+          f"indentation(s), N = {mo.ridge_corners}", flush=True)
+
+
+def _set_attrs(path: str, new: dict, source: str) -> None:
+    import netCDF4
+
     with netCDF4.Dataset(path, "a") as nc:
         for key, value in new.items():
             if key + "_recorded" not in nc.ncattrs():
                 nc.setncattr(key + "_recorded", nc.getncattr(key))
             nc.setncattr(key, value)
         nc.setncattr("final_morphology_source", source)
-    print(f"{os.path.basename(path)}: final morphology {mo.phase}, {mo.n_indentations} "
-          f"indentation(s), N = {mo.ridge_corners}", flush=True)
 
 
 def main() -> None:
@@ -128,7 +142,8 @@ def main() -> None:
                           min_area=math.pi * h)
             _write_final(path, mo, f"scripts/final_morphology.py at {prov['git_commit']}, "
                          f"{prov['date_utc']}: classify at 2 h, min_area pi R h, "
-                         f"min_area_fraction {RIPPLE_AREA_FRACTION}, hysteresis {HYSTERESIS}")
+                         f"min_area_fraction {RIPPLE_AREA_FRACTION}, hysteresis {HYSTERESIS}, "
+                         "prominence test")
     import json
 
     with atomic_path(args.out) as tmp, open(tmp, "w") as fh:

@@ -165,6 +165,8 @@ def test_brute_force_gap_on_two_points_sets():
     x = np.array([[0, 0, 0.05], [0, 0, -0.05], [0.01, 0, 1.0]])
     assert math.isclose(brute_force_min_gap(X, x, 0.5), 0.1, rel_tol=1e-12)
     assert brute_force_min_gap(X, x, 5.0) == math.inf
+    x[1, 0] = math.nan
+    assert math.isnan(brute_force_min_gap(X, x, 0.5))
 
 
 def test_brute_force_gap_equals_all_pairs_across_chunks():

@@ -294,28 +294,59 @@ def test_small_caps_beside_a_large_one_are_ripples():
     assert classify(X, three, f, threshold=0.005, min_area=0.02).n_indentations == 3
 
 
-def test_a_dimple_with_a_shallow_saddle_is_one_indentation():
-    """Two overlapping wells whose saddle lies between threshold/2 and the threshold:
-    one indentation with the double threshold, two with a single one (hysteresis 1)."""
-    X, f = icosphere(5)
-    push, rho = 0.1, np.radians(15)
+def _wells(X, sep, n=2, push=0.1, rho_deg=15.0):
+    """``n`` overlapping wells (radius scaled by ``1 - push (1 - s^2)`` inside discs of
+    angular radius ``rho``) whose centres lie ``sep rho`` from the north pole."""
+    rho = np.radians(rho_deg)
     bump = np.zeros(len(X))
-    for c in (unit((np.sin(0.8 * rho), 0, np.cos(0.8 * rho))),
-              unit((-np.sin(0.8 * rho), 0, np.cos(0.8 * rho)))):
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        c = unit((np.sin(sep * rho) * np.cos(a), np.sin(sep * rho) * np.sin(a),
+                  np.cos(sep * rho)))
         s = np.arccos(np.clip(X @ c, -1.0, 1.0)) / rho
         bump = np.maximum(bump, np.where(s < 1.0, 1.0 - s * s, 0.0))
-    x = X * (1.0 - push * bump)[:, None]
-    # below the hull: 0.065 at the wells' centres, 0.021 at the saddle between them
+    return X * (1.0 - push * bump)[:, None]
+
+
+def test_one_dimple_split_by_a_shallow_saddle_is_one_indentation():
+    """Two wells whose saddle lies between threshold/2 and the threshold and less than
+    the threshold below their bottoms: one indentation (one dimple whose deepest part
+    is split); two with a single threshold (hysteresis 1)."""
+    X, f = icosphere(5)
+    x = _wells(X, 0.6)
     depth = hull_depth(x)
-    assert 0.015 < depth[np.argmax(X[:, 2])] < 0.03 < depth.max()
-    kw = dict(threshold=0.03, min_area=1e-3)
-    one = classify(X, x, f, **kw)
+    bottom, saddle = depth.max(), depth[np.argmax(X[:, 2])]   # 0.065 and 0.040
+    threshold = 0.05
+    assert 0.5 * threshold < saddle < threshold < bottom < saddle + threshold
+    one = classify(X, x, f, threshold=threshold, min_area=1e-3)
     assert one.n_indentations == 1 and one.phase == "single"
     assert angle_deg(one.indentations[0].centre, (0, 0, 1)) < 1.0
-    two = classify(X, x, f, hysteresis=1.0, **kw)
+    two = classify(X, x, f, threshold=threshold, min_area=1e-3, hysteresis=1.0)
     assert two.n_indentations == 2 and two.phase == "multiple"
-    # the region of the one is the larger, shallower contour
+    # the region of the one is the shallower contour around both
     assert one.indentations[0].area > sum(i.area for i in two.indentations)
+    with pytest.raises(ValueError, match="hysteresis"):
+        classify(X, x, f, threshold=threshold, hysteresis=1.5)
+
+
+def test_separate_dimples_joined_below_the_threshold_stay_separate():
+    """Wells that rise more than the threshold above the saddle joining them (within
+    one region deeper than threshold/2) are separate indentations, each with its own
+    rim: two, and three around a pole (multiple, not one dimple with N = 3)."""
+    X, f = icosphere(5)
+    x = _wells(X, 0.8)
+    depth = hull_depth(x)
+    bottom, saddle = depth.max(), depth[np.argmax(X[:, 2])]   # 0.065 and 0.021
+    threshold = 0.03
+    assert 0.5 * threshold < saddle < threshold and bottom - saddle > threshold
+    m = classify(X, x, f, threshold=threshold, min_area=1e-3)
+    single = classify(X, x, f, threshold=threshold, min_area=1e-3, hysteresis=1.0)
+    assert m.n_indentations == 2 and m.phase == "multiple"
+    assert [i.area for i in m.indentations] == pytest.approx(
+        [i.area for i in single.indentations], rel=1e-12)
+    three = classify(X, _wells(X, 1.0, n=3), f, threshold=threshold, min_area=1e-3)
+    assert three.n_indentations == 3 and three.phase == "multiple"
+    assert all(i.ridge_corners == 0 for i in three.indentations)
 
 
 def test_default_threshold_and_area_scale_with_radius():

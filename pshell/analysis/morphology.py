@@ -369,14 +369,87 @@ def _location(polar_angle: float) -> str:
 
 #: an indented region smaller than this fraction of the largest one is a ripple, not an
 #: indentation.  In the deep states at dV/V0 = 0.9 (level 4, R/h = 110) the rim of the one
-#: large indentation (45 % of the surface, 13 h deep) carries six to eight depressions of
-#: 0.2-0.6 % of the surface, 2.6-3.1 h deep: past the depth threshold 2 h and the area
+#: large indentation (44-45 % of the surface, 13-16 h deep) carries two to six depressions
+#: of 0.2-0.6 % of the surface, 2.6-4.2 h deep: past the depth threshold 2 h and the area
 #: pi R h, they had made "multiple" of a single indentation.  The study's multiple phase
 #: is 3-6 dimples of comparable size
 RIPPLE_AREA_FRACTION = 0.1
 #: an indentation is a connected region deeper than this fraction of the threshold that
 #: is deeper than the threshold somewhere
 HYSTERESIS = 0.5
+#: levels between the two thresholds on which the saddle between two deep patches of one
+#: region is found (its depth to (1 - HYSTERESIS) threshold / SADDLE_LEVELS)
+SADDLE_LEVELS = 8
+
+
+def _components(mask: np.ndarray, edges: np.ndarray, n: int) -> np.ndarray:
+    """Labels of the connected components of the ``mask`` vertices on the edge graph
+    (every other vertex is a component of its own)."""
+    both = mask[edges[:, 0]] & mask[edges[:, 1]]
+    graph = coo_matrix((np.ones(int(both.sum()), dtype=np.int8),
+                        (edges[both, 0], edges[both, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _root(group: list[int], k: int) -> int:
+    while group[k] != k:
+        k = group[k]
+    return k
+
+
+def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float,
+             low: float) -> tuple[np.ndarray, np.ndarray]:
+    """The indented vertices and their region labels (double threshold with a
+    prominence test).
+
+    A region is a component of ``depth > low``.  When it holds several *patches*
+    (components of ``depth > threshold``), two of them belong to one indentation
+    when the shallower one rises less than ``threshold`` above the saddle between
+    them (the deepest level, on a ladder of :data:`SADDLE_LEVELS` levels between
+    ``low`` and ``threshold``, at which they are connected): one dimple whose deepest
+    part is split.  A region whose patches do not all join keeps only its patches,
+    those that joined sharing a label: separate dimples, each its own indentation."""
+    indented = depth > low
+    labels = _components(indented, edges, n)
+    deep = depth > threshold
+    plab = _components(deep, edges, n)
+    pid = np.unique(plab[deep])
+    if pid.size < 2:
+        return indented, labels
+    first = np.full(n, -1)
+    # a vertex of each patch (all its vertices share the region and the ladder labels)
+    rep_v = np.flatnonzero(deep)
+    first[plab[rep_v[::-1]]] = rep_v[::-1]
+    rep = first[pid]
+    peak = np.full(n, -np.inf)
+    np.maximum.at(peak, plab[deep], depth[deep])
+    peak = peak[pid]
+    region = labels[rep]
+    if np.unique(region).size == region.size:
+        return indented, labels
+    levels = np.linspace(low, threshold, SADDLE_LEVELS + 1)[1:-1]
+    ladder = np.array([_components(depth > t, edges, n)[rep] for t in levels])
+    new_labels = labels.copy()
+    for r in np.unique(region):
+        idx = np.flatnonzero(region == r)
+        if idx.size < 2:
+            continue
+        group = list(range(idx.size))     # union-find over the region's few patches
+        for a in range(idx.size):
+            for b in range(a + 1, idx.size):
+                same = ladder[:, idx[a]] == ladder[:, idx[b]]
+                saddle = levels[np.flatnonzero(same)[-1]] if same.any() else low
+                if min(peak[idx[a]], peak[idx[b]]) - saddle < threshold:
+                    group[_root(group, b)] = _root(group, a)
+        roots = [_root(group, k) for k in range(idx.size)]
+        if len(set(roots)) == 1:
+            continue
+        # separate dimples: each group is its patches (labels beyond those of regions)
+        in_region = labels == r
+        indented[in_region & ~deep] = False
+        for k, patch in enumerate(pid[idx]):
+            new_labels[plab == patch] = n + pid[idx[roots[k]]]
+    return indented, new_labels
 
 
 def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
@@ -470,16 +543,12 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     if min_area is None:
         min_area = 0.01 * 4.0 * math.pi * R * R
 
+    if not 0.0 < hysteresis <= 1.0:
+        raise ValueError(f"hysteresis must be in (0, 1], got {hysteresis!r}")
     area_ref = vertex_areas(X_ref, tris)
     depth = hull_depth(x)
-    low = hysteresis * threshold
-    indented = depth > low
-
     edges = _edges(tris, n)
-    both = indented[edges[:, 0]] & indented[edges[:, 1]]
-    ei, ej = edges[both, 0], edges[both, 1]
-    graph = coo_matrix((np.ones(ei.size, dtype=np.int8), (ei, ej)), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
+    indented, labels = _regions(depth, edges, n, threshold, hysteresis * threshold)
     members = np.flatnonzero(indented)
     lab = labels[members]
     comp_area = np.bincount(lab, weights=area_ref[members], minlength=n)

@@ -310,8 +310,11 @@ def brute_force_min_gap(X: np.ndarray, x: np.ndarray, exclusion: float,
     An independent check of the contact search: plain pairwise distances in
     chunks of rows ``a`` against the columns ``b >= a`` (each pair once: O(n^2 / 2)
     work, O(chunk n) memory), no tree.  ``X``, ``x``: reference and current
-    points, ``(n, 3)``.
+    points, ``(n, 3)``.  NaN when a current point is not finite (a broken state must
+    not read as "no contact").
     """
+    if not np.isfinite(x).all():
+        return math.nan
     best = math.inf
     n = x.shape[0]
     sq, SQ = (x**2).sum(1), (X**2).sum(1)
