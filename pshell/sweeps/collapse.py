@@ -10,7 +10,11 @@ dimension per sweep axis (``lam``, ``slenderness``, ...) and per point:
 ``n_indentations``         indentations of the final state
 ``ridge_corners``          ridge corners N of the final state's largest indentation
 ``transient``              1 when more indentations were seen earlier than at the end
-``max_indentations``       the most indentations of any state
+``max_indentations``       the most indentations of any state (both from the run's
+                           per-step records, by the morphology rule of the run's code; a
+                           point's final morphology may have been rewritten since by
+                           ``scripts/final_morphology.py --write``, see its
+                           ``final_morphology_source``)
 ``beta``, ``beta_stderr``  U ∝ (ΔV/V0)^β over the run's fit window, with its error
 ``energy_fit_prefactor``, ``energy_fit_min``, ``energy_fit_max``  the rest of that fit
 ``energy_peak``, ``energy_peak_dV_over_V0``  the first energy peak
@@ -105,8 +109,10 @@ FLOATS = {
 INTS = {
     "n_indentations": ("final_n_indentations", "indentations of the final state"),
     "ridge_corners": ("final_ridge_corners", "ridge corners N of the final state"),
-    "transient": ("transient", "1: more indentations earlier than at the end"),
-    "max_indentations": ("max_indentations", "most indentations of any state"),
+    "transient": ("transient", "1: more indentations earlier than at the end (the run's "
+                  "per-step morphology, by the rule of its code)"),
+    "max_indentations": ("max_indentations", "most indentations of any state (the run's "
+                         "per-step morphology, by the rule of its code)"),
     "n_steps": ("n_steps", "volume steps of the run"),
     "n_jumps": ("n_jumps", "jumps of the run"),
     "n_newton_iterations": ("stats_newton_iterations", "Newton iterations of the run"),
