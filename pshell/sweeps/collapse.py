@@ -314,7 +314,8 @@ def _match_value(dim: str, coord: np.ndarray, raw: str) -> int:
 
 def format_collapse_sweep(ds) -> str:
     """Human summary of a merged collapse sweep: counts, cost, a table of the points
-    that ran (done or failed; ``most`` = the most indentations seen on the way) and
+    that ran (done or failed; ``most`` = the most indentations seen on the way, ``peak
+    U/ER³ @ dV/V0`` the first energy peak, in units of E R³, and where it is) and
     the missing points in one list per value of the first axis (a 40-point diagram
     that is mostly to do stays readable)."""
     a = ds.attrs
@@ -329,11 +330,12 @@ def format_collapse_sweep(ds) -> str:
              + (f", {np.mean(wall[done]):.0f} s per finished run" if done.any() else "")]
     head = " ".join(f"{_label(d):>11}" for d in dims)
     lines.append(f"  {head} {'status':>7} {'phase':>8} {'N':>3} {'most':>4} {'beta':>17} "
-                 f"{'1st jump dV/V0':>14} {'p/p_ci':>8} {'stretch':>8} {'level':>5} "
-                 f"{'wall s':>7}")
+                 f"{'peak U/ER³ @ dV/V0':>19} {'1st jump dV/V0':>14} {'p/p_ci':>8} "
+                 f"{'stretch':>8} {'level':>5} {'wall s':>7}")
     names = ("status", "phase", "ridge_corners", "max_indentations", "beta", "beta_stderr",
-             "first_jump_dV_over_V0", "p_c_over_pci", "stretch_min_final", "mesh_level",
-             "wall_time_s", "membrane_convexity_final")
+             "energy_peak", "energy_peak_dV_over_V0", "first_jump_dV_over_V0",
+             "p_c_over_pci", "stretch_min_final", "mesh_level", "wall_time_s",
+             "membrane_convexity_final")
     softened = False
     # a sweep merged before a variable existed shows "-" there
     v = {k: ds[k].values if k in ds else np.full(ds.status.shape, np.nan) for k in names}
@@ -357,12 +359,14 @@ def format_collapse_sweep(ds) -> str:
             s_min = v["stretch_min_final"][idx]
             soft = softened_state(s_min, v["membrane_convexity_final"][idx])
             softened |= soft
+            peak = (f"{v['energy_peak'][idx]:.3e} @ {v['energy_peak_dV_over_V0'][idx]:.4f}"
+                    if np.isfinite(v["energy_peak"][idx]) else "-")
             row += (f" {v['phase'][idx]:>8} {n if n >= 0 else '-':>3} {most:>4} {beta:>17} "
-                    f"{_num(v['first_jump_dV_over_V0'][idx], '.5f'):>14} "
+                    f"{peak:>19} {_num(v['first_jump_dV_over_V0'][idx], '.5f'):>14} "
                     f"{_num(v['p_c_over_pci'][idx], '.4f'):>8} "
                     f"{('!' if soft else '') + _num(s_min, '.3f'):>8}")
         else:
-            row += f" {'-':>8} {'-':>3} {'-':>4} {'-':>17} {'-':>14} {'-':>8} {'-':>8}"
+            row += f" {'-':>8} {'-':>3} {'-':>4} {'-':>17} {'-':>19} {'-':>14} {'-':>8} {'-':>8}"
         row += f" {int(v['mesh_level'][idx]):>5} {_num(v['wall_time_s'][idx], '.0f'):>7}"
         lines.append(row)
     if softened:
