@@ -4,7 +4,7 @@
 # same keys, so they share its point files), two single-rank points side by side;
 # resumable (re-running continues every unfinished point from its checkpoint), then
 # the merge of all done points into docs/sweeps/phase/sweep.nc (the 40-point sweep).
-# Usage: bash scripts/phase_runs.sh [PART ...]   (default: a b c d e f g)
+# Usage: bash scripts/phase_runs.sh [PART ...]   (default: a b c d e f g h)
 set -u
 cd "$(dirname "$0")/.."
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
@@ -12,7 +12,7 @@ export OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_btl_vader_single_copy_mechan
 export NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$PWD/.venv/numba-cache}
 OUT=docs/sweeps/phase
 mkdir -p "$OUT"
-for part in "${@:-a b c d e f g}"; do
+for part in "${@:-a b c d e f g h}"; do
   for p in $part; do
     echo "$(date -u +%FT%TZ) part $p" >> "$OUT/RUN.log"
     mpiexec -n 2 .venv/bin/pshell sweep "jobs/phase_parts/$p.toml" --ranks-per-run 1 --resume \
