@@ -349,6 +349,39 @@ def test_separate_dimples_joined_below_the_threshold_stay_separate():
     assert all(i.ridge_corners == 0 for i in three.indentations)
 
 
+def test_a_shallow_ripple_does_not_join_separate_dimples():
+    """A ripple just past the threshold in the halo of one of two separate wells meets
+    both at a level where it is shallow: it joins the deeper one (the elder rule), and
+    the two wells stay two (a pairwise test had joined all three into one)."""
+    X, f = icosphere(5)
+    c = unit((np.sin(np.radians(26)), 0.0, np.cos(np.radians(26))))
+    s = np.arccos(np.clip(X @ c, -1.0, 1.0)) / np.radians(2.5)
+    x = _wells(X, 0.8) * (1.0 - 0.03 * np.where(s < 1.0, 1.0 - s * s, 0.0))[:, None]
+    depth = hull_depth(x)
+    assert 0.03 < depth[np.argmax(X @ c)] < 0.035      # the ripple: just past the threshold
+    m = classify(X, x, f, threshold=0.03, min_area=1e-3)
+    assert m.n_indentations == 2 and m.phase == "multiple"
+
+
+def test_a_tiny_spike_in_the_halo_keeps_the_region_whole():
+    """A one-vertex spike deeper than the threshold in the shallow halo of one cap is a
+    patch too small to be a dimple (below min_area): the region is not split, and the
+    cap keeps its area above the lower threshold."""
+    X, f = icosphere(4)
+    cap = invert_caps(X, [(0, 0, 1)], np.radians(55))
+    kw = dict(threshold=0.2, min_area=0.02)
+    area = classify(X, cap, f, **kw).indentations[0].area
+    depth = hull_depth(cap)
+    halo = np.flatnonzero((depth > 0.1) & (depth < 0.2))
+    v = halo[np.argmin(depth[halo])]       # where the halo is shallowest
+    x = cap.copy()
+    x[v] *= 0.4
+    assert hull_depth(x)[v] > depth[v] + 0.2    # more than the threshold above its base
+    m = classify(X, x, f, **kw)
+    assert m.n_indentations == 1
+    assert m.indentations[0].area == pytest.approx(area, rel=1e-12)
+
+
 def test_default_threshold_and_area_scale_with_radius():
     X, f = icosphere(4)
     x = invert_caps(X, [(1, 2, 3)], np.radians(45))

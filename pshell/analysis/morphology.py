@@ -377,8 +377,9 @@ RIPPLE_AREA_FRACTION = 0.1
 #: an indentation is a connected region deeper than this fraction of the threshold that
 #: is deeper than the threshold somewhere
 HYSTERESIS = 0.5
-#: levels between the two thresholds on which the saddle between two deep patches of one
-#: region is found (its depth to (1 - HYSTERESIS) threshold / SADDLE_LEVELS)
+#: levels from the lower threshold up to (not including) the threshold on which the deep
+#: patches of one region are grouped (the saddles to (1 - HYSTERESIS) threshold /
+#: SADDLE_LEVELS, rounded down)
 SADDLE_LEVELS = 8
 
 
@@ -397,37 +398,38 @@ def _root(group: list[int], k: int) -> int:
     return k
 
 
-def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float,
-             low: float) -> tuple[np.ndarray, np.ndarray]:
+def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float, low: float,
+             area_ref: np.ndarray, min_area: float) -> tuple[np.ndarray, np.ndarray]:
     """The indented vertices and their region labels (double threshold with a
     prominence test).
 
     A region is a component of ``depth > low``.  When it holds several *patches*
-    (components of ``depth > threshold``), two of them belong to one indentation
-    when the shallower one rises less than ``threshold`` above the saddle between
-    them (the deepest level, on a ladder of :data:`SADDLE_LEVELS` levels between
-    ``low`` and ``threshold``, at which they are connected): one dimple whose deepest
-    part is split.  A region whose patches do not all join keeps only its patches,
-    those that joined sharing a label: separate dimples, each its own indentation."""
+    (components of ``depth > threshold``) they are grouped by the elder rule of
+    persistence, on a ladder of :data:`SADDLE_LEVELS` levels from ``threshold`` down
+    to ``low``: where groups first meet, at a level ``t``, each group but the deepest
+    joins the deepest one unless its own bottom lies more than ``threshold`` below
+    ``t``; a group that stands out so stays separate at every lower level.  Joined
+    patches are one dimple whose deepest part is split.  When at least two groups
+    with a patch area of at least ``min_area`` stay separate, the region keeps only
+    its patches (separate dimples, each its own indentation, measured above
+    ``threshold``; groups below ``min_area`` go with them and are dropped later);
+    otherwise the whole region is one indentation (measured above ``low``)."""
     indented = depth > low
     labels = _components(indented, edges, n)
     deep = depth > threshold
     plab = _components(deep, edges, n)
-    pid = np.unique(plab[deep])
+    pid, first = np.unique(plab[deep], return_index=True)
     if pid.size < 2:
         return indented, labels
-    first = np.full(n, -1)
-    # a vertex of each patch (all its vertices share the region and the ladder labels)
-    rep_v = np.flatnonzero(deep)
-    first[plab[rep_v[::-1]]] = rep_v[::-1]
-    rep = first[pid]
-    peak = np.full(n, -np.inf)
-    np.maximum.at(peak, plab[deep], depth[deep])
-    peak = peak[pid]
+    rep = np.flatnonzero(deep)[first]     # a vertex of each patch
     region = labels[rep]
     if np.unique(region).size == region.size:
         return indented, labels
-    levels = np.linspace(low, threshold, SADDLE_LEVELS + 1)[1:-1]
+    peak = np.full(n, -np.inf)
+    np.maximum.at(peak, plab[deep], depth[deep])
+    peak = peak[pid]
+    parea = np.bincount(plab[deep], weights=area_ref[deep], minlength=n)[pid]
+    levels = np.linspace(low, threshold, SADDLE_LEVELS + 1)[:-1]      # low .. below threshold
     ladder = np.array([_components(depth > t, edges, n)[rep] for t in levels])
     new_labels = labels.copy()
     for r in np.unique(region):
@@ -435,16 +437,20 @@ def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float,
         if idx.size < 2:
             continue
         group = list(range(idx.size))     # union-find over the region's few patches
-        for a in range(idx.size):
-            for b in range(a + 1, idx.size):
-                same = ladder[:, idx[a]] == ladder[:, idx[b]]
-                saddle = levels[np.flatnonzero(same)[-1]] if same.any() else low
-                if min(peak[idx[a]], peak[idx[b]]) - saddle < threshold:
-                    group[_root(group, b)] = _root(group, a)
-        roots = [_root(group, k) for k in range(idx.size)]
-        if len(set(roots)) == 1:
+        for j in range(len(levels) - 1, -1, -1):      # from the deepest level up
+            roots = np.array([_root(group, k) for k in range(idx.size)])
+            for c in np.unique(ladder[j, idx]):
+                gs = np.unique(roots[ladder[j, idx] == c])
+                if gs.size < 2:
+                    continue
+                eldest = gs[np.argmax(peak[idx[gs]])]
+                for g in gs:
+                    if g != eldest and peak[idx[g]] - levels[j] < threshold:
+                        group[g] = eldest
+        roots = np.array([_root(group, k) for k in range(idx.size)])
+        gsum = np.bincount(roots, weights=parea[idx], minlength=idx.size)
+        if np.count_nonzero(gsum >= min_area) < 2:
             continue
-        # separate dimples: each group is its patches (labels beyond those of regions)
         in_region = labels == r
         indented[in_region & ~deep] = False
         for k, patch in enumerate(pid[idx]):
@@ -468,7 +474,9 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
        largest one's area, are indentations (smaller ones are ripples).  The
        lower threshold keeps one indentation in one piece where its deepest
        part is split (at R/h = 30 the final dimple is only ~3 h deep, and the
-       region below 2 h fell into two or three pieces).
+       region below 2 h fell into two or three pieces); a component whose deep
+       parts stand more than ``threshold`` above the saddles joining them is
+       split into them (:func:`_regions`: separate dimples).
     3. Per indentation: centre ``c`` = normalised area-weighted mean of the
        reference directions ``d_k = X_k / |X_k|`` (the deepest vertex's
        direction if that mean nearly vanishes), polar angle
@@ -548,7 +556,8 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     area_ref = vertex_areas(X_ref, tris)
     depth = hull_depth(x)
     edges = _edges(tris, n)
-    indented, labels = _regions(depth, edges, n, threshold, hysteresis * threshold)
+    indented, labels = _regions(depth, edges, n, threshold, hysteresis * threshold,
+                                area_ref, min_area)
     members = np.flatnonzero(indented)
     lab = labels[members]
     comp_area = np.bincount(lab, weights=area_ref[members], minlength=n)
