@@ -447,3 +447,38 @@ def test_shape_mismatch_raises():
     X, f = icosphere(2)
     with pytest.raises(ValueError):
         classify(X, X[:-1], f)
+
+
+def test_the_final_shape_of_lam10_rh30_has_no_corners_from_specks():
+    """On a collapse run: the final shape of the phase point lam = 10, R/h = 30 (level 4,
+    kept in the repository) is one indentation whose region deeper than h also holds
+    small patches deeper than 2 h; their own rims are not the indentation's rim (with
+    them r(phi) had six maxima: N = 6 instead of 0)."""
+    import math
+    import os
+
+    import xarray as xr
+    from petsc4py import PETSc
+
+    from pshell.config import load_config
+    from pshell.shell.model import build_model, limit_points
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cfg = load_config(os.path.join(root, "jobs", "collapse_study.toml"),
+                      ["shell.lam=10", "shell.slenderness=30", "mesh.level=4",
+                       "imperfection.sigma=0.001"])
+    model = build_model(cfg.shell, cfg.mesh, cfg.imperfection, PETSc.COMM_SELF)
+    X = limit_points(model, np.zeros_like(model.local.points))[:, 0]
+    with xr.open_dataset(os.path.join(root, "docs", "sweeps", "phase", "points",
+                                      "lam10_slenderness30.nc")) as ds:
+        x, tris = ds.final_points.values, ds.triangles.values
+    h = cfg.shell.thickness
+    m = classify(X, x, tris, axis=cfg.shell.axis, threshold=2 * h, min_area=math.pi * h)
+    assert m.phase == "single" and m.ridge_corners == 0
+    # the specks are there: more than one patch deeper than 2 h inside the region
+    from pshell.analysis.morphology import _components, _edges
+
+    depth = hull_depth(x)
+    deep = depth > 2 * h
+    patches = np.unique(_components(deep, _edges(tris, len(x)), len(x))[deep])
+    assert patches.size > 1

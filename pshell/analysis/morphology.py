@@ -482,7 +482,8 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
        direction if that mean nearly vanishes), polar angle
        ``arccos(c . a)`` to the unit axis ``a``, largest depth and area.
     4. Ridge corners from the rim.  The rim is the contour ``depth =
-       threshold`` of the region's deep parts: on each edge from a vertex ``i``
+       threshold`` of the region's deep parts of at least ``min_area``: on each
+       edge from a vertex ``i``
        deeper than ``threshold`` to a neighbour ``j`` that is not, it is crossed at
        ``d_i + t (d_j - d_i)``, ``t = (depth_i - threshold) / (depth_i -
        depth_j)`` (normalised).  These crossing points, rather than the
@@ -571,7 +572,11 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     # rim: the depth = threshold contour (of the deep parts of each region; the low
     # contour follows the facets of the hull where the depth is shallow), crossed on
     # each edge from a deep vertex i to a neighbour j that is not at i + t (j - i)
+    # (only of deep patches of at least min_area: specks deeper than the threshold in a
+    # region's shallow halo would add their own small rims, as corners, to r(phi))
     deep = depth > threshold
+    plab = _components(deep, edges, n)
+    deep &= np.bincount(plab[deep], weights=area_ref[deep], minlength=n)[plab] >= min_area
     mixed = edges[deep[edges[:, 0]] != deep[edges[:, 1]]]
     inner_first = deep[mixed[:, 0]]
     ri = np.where(inner_first, mixed[:, 0], mixed[:, 1])
