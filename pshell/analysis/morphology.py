@@ -399,7 +399,8 @@ def _root(group: list[int], k: int) -> int:
 
 
 def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float, low: float,
-             area_ref: np.ndarray, min_area: float) -> tuple[np.ndarray, np.ndarray]:
+             deep: np.ndarray, plab: np.ndarray, parea: np.ndarray,
+             min_area: float) -> tuple[np.ndarray, np.ndarray]:
     """The indented vertices and their region labels (double threshold with a
     prominence test).
 
@@ -413,11 +414,11 @@ def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float, low
     with a patch area of at least ``min_area`` stay separate, the region keeps only
     its patches (separate dimples, each its own indentation, measured above
     ``threshold``; groups below ``min_area`` go with them and are dropped later);
-    otherwise the whole region is one indentation (measured above ``low``)."""
+    otherwise the whole region is one indentation (measured above ``low``).  ``deep``,
+    ``plab``, ``parea``: the vertices deeper than ``threshold``, their patch labels and
+    the reference area of each patch label (the caller's, who needs them for the rim)."""
     indented = depth > low
     labels = _components(indented, edges, n)
-    deep = depth > threshold
-    plab = _components(deep, edges, n)
     pid, first = np.unique(plab[deep], return_index=True)
     if pid.size < 2:
         return indented, labels
@@ -428,7 +429,7 @@ def _regions(depth: np.ndarray, edges: np.ndarray, n: int, threshold: float, low
     peak = np.full(n, -np.inf)
     np.maximum.at(peak, plab[deep], depth[deep])
     peak = peak[pid]
-    parea = np.bincount(plab[deep], weights=area_ref[deep], minlength=n)[pid]
+    parea = parea[pid]
     levels = np.linspace(low, threshold, SADDLE_LEVELS + 1)[:-1]      # low .. below threshold
     ladder = np.array([_components(depth > t, edges, n)[rep] for t in levels])
     new_labels = labels.copy()
@@ -557,14 +558,17 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     area_ref = vertex_areas(X_ref, tris)
     depth = hull_depth(x)
     edges = _edges(tris, n)
+    deep = depth > threshold
+    plab = _components(deep, edges, n)
+    parea = np.bincount(plab[deep], weights=area_ref[deep], minlength=n)
     indented, labels = _regions(depth, edges, n, threshold, hysteresis * threshold,
-                                area_ref, min_area)
+                                deep, plab, parea, min_area)
     members = np.flatnonzero(indented)
     lab = labels[members]
     comp_area = np.bincount(lab, weights=area_ref[members], minlength=n)
-    comp_deep = np.bincount(lab, weights=depth[members] > threshold, minlength=n) > 0
+    # (a component with a deep vertex has members: no test of membership is needed)
+    comp_deep = np.bincount(lab, weights=deep[members], minlength=n) > 0
     kept = np.flatnonzero((comp_area >= min_area) & comp_deep)
-    kept = kept[np.isin(kept, lab)]
     if kept.size:
         kept = kept[comp_area[kept] >= min_area_fraction * comp_area[kept].max()]
     kept = kept[np.argsort(-comp_area[kept], kind="stable")]
@@ -574,9 +578,7 @@ def classify(X_ref: np.ndarray, x: np.ndarray, tris: np.ndarray,
     # each edge from a deep vertex i to a neighbour j that is not at i + t (j - i)
     # (only of deep patches of at least min_area: specks deeper than the threshold in a
     # region's shallow halo would add their own small rims, as corners, to r(phi))
-    deep = depth > threshold
-    plab = _components(deep, edges, n)
-    deep &= np.bincount(plab[deep], weights=area_ref[deep], minlength=n)[plab] >= min_area
+    deep &= parea[plab] >= min_area
     mixed = edges[deep[edges[:, 0]] != deep[edges[:, 1]]]
     inner_first = deep[mixed[:, 0]]
     ri = np.where(inner_first, mixed[:, 0], mixed[:, 1])
